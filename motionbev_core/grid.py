@@ -1,0 +1,81 @@
+"""PolarGrid: Cartesian points -> polar cell / voxel indices and the 9 per-point features.
+
+Follows the authors' dataloader exactly: polar coordinates in float32, bin widths
+``(max - min) / (bins - 1)``, binning and centre offsets in float64 from the float32
+values, offsets taken from the *unclipped* coordinates, intensity last.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .config import GridConfig
+from .errors import ScanError
+
+FEATURE_NAMES = ("off_rho", "off_phi", "off_z", "rho", "phi", "z", "x", "y", "intensity")
+
+
+@dataclass
+class PolarProjection:
+    """Per-point result of projecting M finite points onto the grid."""
+
+    index: np.ndarray      # int64 [M, 3]: (i_rho, i_phi, i_z)
+    features: np.ndarray   # float32 [M, 9], see FEATURE_NAMES
+    in_grid: np.ndarray    # bool [M]: inside the bounds (always True when clipping)
+    cell_key: np.ndarray   # int64 [M]: i_rho * phi_bins + i_phi
+    voxel_key: np.ndarray  # int64 [M]: cell_key * z_bins + i_z
+
+
+class PolarGrid:
+    """The network's polar BEV grid (rho x phi x z)."""
+
+    def __init__(self, cfg: GridConfig) -> None:
+        self.cfg = cfg
+        self.size = np.array(cfg.size, dtype=np.int64)
+        self.min_bound = np.array([cfg.rho_min, cfg.phi_min, cfg.z_min], dtype=np.float64)
+        self.max_bound = np.array([cfg.rho_max, cfg.phi_max, cfg.z_max], dtype=np.float64)
+        self.interval = (self.max_bound - self.min_bound) / (self.size - 1)
+
+    @property
+    def num_cells(self) -> int:
+        return int(self.size[0] * self.size[1])
+
+    def polar(self, xyz: np.ndarray) -> np.ndarray:
+        """float32 [M, 3] (rho, phi, z), each step rounded to float32 like the reference."""
+        x, y, z = xyz[:, 0], xyz[:, 1], xyz[:, 2]
+        rho = np.sqrt(x * x + y * y)
+        phi = np.arctan2(y, x)
+        return np.stack((rho, phi, z), axis=1)
+
+    def project(self, xyz: np.ndarray, intensity: np.ndarray | None = None) -> PolarProjection:
+        """Project finite float32 points [M, 3]; intensity [M] (zeros when None)."""
+        xyz = np.asarray(xyz)
+        if xyz.ndim != 2 or xyz.shape[1] != 3:
+            raise ScanError(f"points must have shape [M, 3], got {xyz.shape}")
+        xyz = xyz.astype(np.float32, copy=False)
+        if not np.isfinite(xyz).all():
+            raise ScanError("PolarGrid.project needs finite points; mask non-finite rows first")
+        m = len(xyz)
+        if intensity is None:
+            intensity = np.zeros(m, dtype=np.float32)
+        elif len(intensity) != m:
+            raise ScanError(f"intensity has {len(intensity)} values for {m} points")
+        pol = self.polar(xyz)
+        pol64 = pol.astype(np.float64)
+        clipped = np.clip(pol64, self.min_bound, self.max_bound)
+        index = np.floor((clipped - self.min_bound) / self.interval).astype(np.int64)
+        centre = (index + 0.5) * self.interval + self.min_bound
+        features = np.empty((m, 9), dtype=np.float32)
+        features[:, 0:3] = pol64 - centre
+        features[:, 3:6] = pol
+        features[:, 6:8] = xyz[:, :2]
+        features[:, 8] = intensity
+        if self.cfg.mask_out_of_grid:
+            in_grid = ((pol64 >= self.min_bound) & (pol64 <= self.max_bound)).all(axis=1)
+        else:
+            in_grid = np.ones(m, dtype=bool)
+        cell_key = index[:, 0] * self.size[1] + index[:, 1]
+        voxel_key = cell_key * self.size[2] + index[:, 2]
+        return PolarProjection(index, features, in_grid, cell_key, voxel_key)

@@ -1,0 +1,98 @@
+"""The two records that travel through the pipeline: Scan in, Result out."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from .errors import PoseError, ScanError
+
+LABEL_STATIC = 0
+LABEL_MOVING = 1
+LABEL_UNKNOWN = 255
+
+
+@dataclass
+class Scan:
+    """One LiDAR sweep as it arrived, in its sensor frame.
+
+    ``xyz`` may contain non-finite rows; they become 'unknown'. ``fields`` is the full
+    input record array (every input field, input order), carried to the outputs.
+    ``header`` is an opaque object (e.g. a ROS header) that outputs copy.
+    """
+
+    xyz: np.ndarray
+    stamp_ns: int
+    frame_id: str = ""
+    intensity: np.ndarray | None = None
+    fields: np.ndarray | None = None
+    pose: np.ndarray | None = None
+    header: Any = None
+
+    def __post_init__(self) -> None:
+        self.xyz = np.asarray(self.xyz)
+        if self.xyz.ndim != 2 or self.xyz.shape[1] < 3:
+            raise ScanError(f"scan xyz must have shape [N, 3], got {self.xyz.shape}")
+        if self.xyz.shape[1] > 3:
+            if self.intensity is None and self.xyz.shape[1] >= 4:
+                self.intensity = self.xyz[:, 3]
+            self.xyz = self.xyz[:, :3]
+        if not np.issubdtype(self.xyz.dtype, np.floating):
+            raise ScanError(f"scan xyz must be floating point, got {self.xyz.dtype}")
+        self.xyz = self.xyz.astype(np.float32, copy=False)
+        n = len(self.xyz)
+        if self.intensity is not None:
+            self.intensity = np.asarray(self.intensity, dtype=np.float32).reshape(-1)
+            if len(self.intensity) != n:
+                raise ScanError(f"intensity has {len(self.intensity)} values for {n} points")
+        if self.fields is not None and len(self.fields) != n:
+            raise ScanError(f"fields has {len(self.fields)} records for {n} points")
+        if self.pose is not None:
+            self.pose = check_pose(self.pose)
+        self.stamp_ns = int(self.stamp_ns)
+
+    def __len__(self) -> int:
+        return len(self.xyz)
+
+    @property
+    def finite(self) -> np.ndarray:
+        """Bool mask [N] of points whose x, y and z are all finite."""
+        return np.isfinite(self.xyz).all(axis=1)
+
+
+@dataclass
+class Result:
+    """Labels for one scan: 0 static, 1 moving, 255 unknown (non-finite or outside the grid)."""
+
+    scan: Scan
+    label: np.ndarray
+    moving_prob: np.ndarray
+    timings_ms: dict[str, float] = field(default_factory=dict)
+
+    @property
+    def moving_mask(self) -> np.ndarray:
+        return self.label == LABEL_MOVING
+
+    def static_mask(self, include_out_of_range: bool = True) -> np.ndarray:
+        """Points for the static cloud; optionally the finite points outside the grid too."""
+        mask = self.label == LABEL_STATIC
+        if include_out_of_range:
+            mask |= (self.label == LABEL_UNKNOWN) & self.scan.finite
+        return mask
+
+
+def check_pose(pose: np.ndarray, tol: float = 1e-3) -> np.ndarray:
+    """Return ``pose`` as float64 [4, 4] after checking it is a finite rigid transform."""
+    arr = np.asarray(pose, dtype=np.float64)
+    if arr.shape != (4, 4):
+        raise PoseError(f"pose must be a 4x4 matrix, got shape {arr.shape}")
+    if not np.isfinite(arr).all():
+        raise PoseError("pose contains NaN or Inf")
+    rot = arr[:3, :3]
+    if not np.allclose(arr[3], [0.0, 0.0, 0.0, 1.0], atol=tol):
+        raise PoseError(f"pose last row must be [0 0 0 1], got {arr[3].tolist()}")
+    if not np.allclose(rot @ rot.T, np.eye(3), atol=tol) or np.linalg.det(rot) < 0:
+        raise PoseError("pose rotation is not orthonormal with det +1 (non-rigid pose)")
+    return arr
