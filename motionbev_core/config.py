@@ -78,7 +78,8 @@ class MotionImageConfig(_Strict):
 
     @model_validator(mode="after")
     def _check(self) -> MotionImageConfig:
-        _require(0 < self.yaw_limit <= math.pi + 1e-6, "motion.image.yaw_limit", "must be in (0, pi]")
+        _require(0 < self.yaw_limit <= math.pi + 1e-6, "motion.image.yaw_limit",
+                 "must be in (0, pi]")
         _require(self.range_max > self.range_min >= 0, "motion.image.range_max",
                  "must be > range_min >= 0")
         _require(self.z_max > self.z_min, "motion.image.z_max", "must be > z_min")
@@ -150,7 +151,7 @@ class MotionBEVConfig(_Strict):
     model: ModelConfig = ModelConfig()
 
     def with_overrides(self, **sections: dict[str, Any]) -> MotionBEVConfig:
-        """A copy with some fields replaced, e.g. ``with_overrides(motion={"mode": "no_delay"})``."""
+        """A copy with fields replaced: ``with_overrides(motion={"mode": "no_delay"})``."""
         data = self.to_dict()
         _deep_update(data, sections)
         return from_dict(data)

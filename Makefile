@@ -1,0 +1,34 @@
+# `make demo` and `make test` each set up everything they need on a fresh machine
+# (Python 3.11 + pip): a virtual environment in .venv with the pinned requirements.
+VENV ?= .venv
+BIN := $(VENV)/bin
+STAMP := $(VENV)/.installed-$(shell cat requirements.txt requirements-dev.txt setup.py | cksum | cut -d' ' -f1)
+PYTEST_ARGS ?=
+
+.PHONY: setup test demo bench lint clean
+
+$(STAMP):
+	python3 -m venv $(VENV)
+	$(BIN)/pip install -q --upgrade pip
+	$(BIN)/pip install -q -r requirements-dev.txt
+	$(BIN)/pip install -q --no-deps --no-build-isolation -e .
+	rm -f $(VENV)/.installed-*
+	touch $@
+
+setup: $(STAMP)
+
+test: $(STAMP)
+	$(BIN)/python -m pytest -q $(PYTEST_ARGS)
+
+demo: $(STAMP)
+	$(BIN)/motionbev demo --out out/demo
+
+bench: $(STAMP)
+	$(BIN)/python bench/motion_features.py
+	$(BIN)/python bench/segmenter.py
+
+lint: $(STAMP)
+	$(BIN)/ruff check .
+
+clean:
+	rm -rf $(VENV) build install log out
