@@ -77,15 +77,22 @@ def synthetic_sequence(frames: int, seed: int = 0) -> list[tuple[np.ndarray, np.
     return out
 
 
-def time_pushes(window: MotionWindow, seq: list[tuple[np.ndarray, np.ndarray]],
-                warmup: int) -> np.ndarray:
-    times = []
+def time_pushes(windows: dict[tuple[str, str], MotionWindow],
+                seq: list[tuple[np.ndarray, np.ndarray]],
+                warmup: int) -> dict[tuple[str, str], tuple[np.ndarray, np.ndarray]]:
+    """Wall-clock and process CPU ms of each push after the warm-up. The windows take turns
+    on every scan, so that load from other processes affects them alike."""
+    wall: dict[tuple[str, str], list[float]] = {name: [] for name in windows}
+    cpu: dict[tuple[str, str], list[float]] = {name: [] for name in windows}
+    names = list(windows)
     for i, (xyz, pose) in enumerate(seq):
-        start = time.perf_counter()
-        window.push(xyz, pose, i)
-        if i >= warmup:
-            times.append(time.perf_counter() - start)
-    return np.array(times) * 1e3
+        for name in names[i % len(names):] + names[:i % len(names)]:
+            start, start_cpu = time.perf_counter(), time.process_time()
+            windows[name].push(xyz, pose, i)
+            if i >= warmup:
+                wall[name].append(time.perf_counter() - start)
+                cpu[name].append(time.process_time() - start_cpu)
+    return {name: (np.array(wall[name]) * 1e3, np.array(cpu[name]) * 1e3) for name in names}
 
 
 def reduction_backends(keys: np.ndarray, z: np.ndarray, size: int) -> dict[str, Callable]:
@@ -125,12 +132,14 @@ def main() -> None:
     points = np.mean([len(xyz) for xyz, _ in seq])
     print(f"{len(seq)} synthetic scans, {points:,.0f} points each on average, "
           f"window N=8, torch threads {torch.get_num_threads()}, BLAS/OMP threads 1")
-    print(f"{'feature_grid':<12} {'mode':<9} {'median ms':>10} {'p90 ms':>8}")
-    for grid_name in ("reference", "network"):
-        for mode in ("delayed", "no_delay"):
-            cfg = MotionConfig(feature_grid=grid_name, mode=mode)
-            ms = time_pushes(MotionWindow(cfg, GridConfig()), seq, args.warmup)
-            print(f"{grid_name:<12} {mode:<9} {np.median(ms):>10.2f} {np.percentile(ms, 90):>8.2f}")
+    print("(cpu = this process's CPU time; it differs from wall time when the cores are shared)")
+    windows = {(grid, mode): MotionWindow(MotionConfig(feature_grid=grid, mode=mode), GridConfig())
+               for grid in ("reference", "network") for mode in ("delayed", "no_delay")}
+    times = time_pushes(windows, seq, args.warmup)
+    print(f"{'feature_grid':<12} {'mode':<9} {'median ms':>10} {'p90 ms':>8} {'cpu median ms':>14}")
+    for (grid, mode), (wall, cpu) in times.items():
+        print(f"{grid:<12} {mode:<9} {np.median(wall):>10.2f} {np.percentile(wall, 90):>8.2f} "
+              f"{np.median(cpu):>14.2f}")
 
     window = MotionWindow(MotionConfig())
     keys = np.concatenate([window.geometry.cell_keys(np.ascontiguousarray(xyz.T))

@@ -6,95 +6,71 @@ import time
 from pathlib import Path
 from typing import Annotated
 
-import numpy as np
 import typer
-from rich.console import Console
-from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
-from rich.table import Table
 
-from .config import MotionBEVConfig, load_preset, load_yaml
-from .errors import MotionBEVError
+from . import cli_bags
+from .cli_common import (
+    ConfigOpt,
+    Mode,
+    ModelOpt,
+    Preset,
+    console,
+    one_line_errors,
+    progress,
+    rows_table,
+    runtime_config,
+    stage_table,
+)
 
 app = typer.Typer(add_completion=False, no_args_is_help=True, pretty_exceptions_enable=False,
                   help="Online LiDAR moving-object segmentation (MotionBEV).")
-console = Console()
-err_console = Console(stderr=True)
-
-Mode = Annotated[str, typer.Option(help="delayed (8 channels, 0.7 s lag) or no_delay (D0 only)")]
-Preset = Annotated[str, typer.Option(help="sensor preset: hdl64 vlp16 vlp32 os1-128 livox-avia")]
-ConfigOpt = Annotated[Path | None, typer.Option("--config", help="config YAML (overrides preset)")]
-
-
-def progress_bar() -> Progress:
-    return Progress(TextColumn("[bold]{task.description}"), BarColumn(), MofNCompleteColumn(),
-                    TimeElapsedColumn(), console=console, transient=False)
-
-
-def runtime_config(preset: str, mode: str, config: Path | None = None,
-                   model: Path | None = None, **motion: object) -> MotionBEVConfig:
-    """The runtime config from a preset or YAML file plus CLI overrides."""
-    cfg = load_yaml(config) if config else load_preset(preset)
-    overrides: dict[str, dict[str, object]] = {"motion": {"mode": mode, **motion}}
-    if model is not None:
-        overrides["model"] = {"path": str(model)}
-    return cfg.with_overrides(**overrides)
-
-
-def timing_table(title: str, rows: dict[str, list[float]]) -> Table:
-    table = Table(title=title)
-    for col in ("stage", "median ms", "p90 ms", "frames"):
-        table.add_column(col, justify="right" if col != "stage" else "left")
-    for stage, values in rows.items():
-        arr = np.asarray(values)
-        table.add_row(stage, f"{np.median(arr):.1f}", f"{np.percentile(arr, 90):.1f}",
-                      str(len(arr)))
-    return table
+cli_bags.register(app)
 
 
 @app.command()
 def features(seq_dir: Path, preset: Preset = "hdl64", mode: Mode = "delayed",
              grid: Annotated[str, typer.Option(help="reference or network height images")] =
              "reference",
-             frame: Annotated[int, typer.Option(help="frame to draw")] = -1,
+             frame: Annotated[int, typer.Option(help="frame to draw (default: the middle)")] = -1,
              png: Annotated[Path, typer.Option(help="where to write the picture")] =
              Path("motion_bev.png"),
              config: ConfigOpt = None) -> None:
     """Compute motion features of a SemanticKITTI sequence; time them and draw one frame."""
-    from .datasets.semantickitti import KittiSequence
-    from .motion import MotionWindow
-    from .render import render_values
+    with one_line_errors():
+        from .datasets.semantickitti import KittiSequence
+        from .motion import MotionWindow
+        from .render import render_values
 
-    cfg = runtime_config(preset, mode, config, feature_grid=grid)
-    seq = KittiSequence(seq_dir)
-    target = frame if frame >= 0 else len(seq) // 2
-    window = MotionWindow(cfg.motion, cfg.grid)
-    times: list[float] = []
-    stats = {"frames": 0, "points": 0, "nonzero": 0}
-    picture: Path | None = None
+        cfg = runtime_config(preset, mode, config, feature_grid=grid)
+        seq = KittiSequence(seq_dir)
+        target = frame if frame >= 0 else len(seq) // 2
+        window = MotionWindow(cfg.motion, cfg.grid)
+        push_ms: list[float] = []
+        stats = {"frames": 0, "points": 0, "nonzero": 0}
+        picture: Path | None = None
 
-    def consume(outputs: list) -> None:
-        nonlocal picture
-        for out in outputs:
-            index, xyz = out.token
-            stats["frames"] += 1
-            stats["points"] += len(out.channels)
-            stats["nonzero"] += int((out.channels != 0).any(axis=1).sum())
-            if index == target:
-                picture = render_values(xyz, out.channels.max(axis=1), png,
-                                        title=f"{seq.name} frame {index}: max motion channel")
+        def consume(outputs: list) -> None:
+            nonlocal picture
+            for out in outputs:
+                index, xyz = out.token
+                stats["frames"] += 1
+                stats["points"] += len(out.channels)
+                stats["nonzero"] += int((out.channels != 0).any(axis=1).sum())
+                if index == target:
+                    picture = render_values(xyz, out.channels.max(axis=1), png,
+                                            title=f"{seq.name} frame {index}: max motion")
 
-    with progress_bar() as bar:
-        task = bar.add_task("features", total=len(seq))
-        for fr in seq:
-            scan = fr.to_scan()
-            xyz = scan.xyz[scan.finite]
-            t0 = time.perf_counter()
-            outputs = window.push(xyz, fr.pose, token=(fr.index, xyz))
-            times.append((time.perf_counter() - t0) * 1e3)
-            consume(outputs)
-            bar.advance(task)
-        consume(window.flush())
-    console.print(timing_table(f"motion features ({mode}, {grid} grid)", {"push": times}))
+        with progress("features") as on_progress:
+            for fr in seq:
+                scan = fr.to_scan()
+                xyz = scan.xyz[scan.finite]
+                t0 = time.perf_counter()
+                outputs = window.push(xyz, fr.pose, token=(fr.index, xyz))
+                push_ms.append((time.perf_counter() - t0) * 1e3)
+                consume(outputs)
+                on_progress(fr.index + 1, len(seq))
+            consume(window.flush())
+    console.print(stage_table(f"motion features ({mode}, {grid} grid)", {"push": push_ms}))
     share = stats["nonzero"] / max(stats["points"], 1)
     console.print(f"{stats['frames']} frames, {stats['points']} points, "
                   f"{100 * share:.2f}% with non-zero motion; picture: {picture}")
@@ -104,29 +80,139 @@ def features(seq_dir: Path, preset: Preset = "hdl64", mode: Mode = "delayed",
 def evaluate(gt: Annotated[Path, typer.Option(help="sequence folder with labels/")],
              pred: Annotated[Path, typer.Option(help="predictions folder (or its root)")]) -> None:
     """Moving IoU of predictions against SemanticKITTI labels, by range band."""
-    from .evaluate import evaluate_dirs
+    with one_line_errors():
+        from .evaluate import evaluate_dirs
 
-    report = evaluate_dirs(gt, pred)
-    console.print(report_table(report, f"{gt} vs {pred}"))
+        report = evaluate_dirs(gt, pred)
+    console.print(rows_table(f"{gt} vs {pred}", report.to_rows()))
 
 
-def report_table(report: object, title: str) -> Table:
-    table = Table(title=title)
-    rows = report.to_rows()
-    for col in rows[0]:
-        table.add_column(str(col))
-    for row in rows[1:]:
-        table.add_row(*[str(v) for v in row])
-    return table
+def _segment_kitti(seq_dir: Path, out: Path, build: object, title: str) -> None:
+    """Shared body of ``kitti`` and ``baseline``: segment, write predictions, print IoU."""
+    from .datasets.semantickitti import KittiSequence
+    from .evaluate import MosConfusion
+    from .sequence_run import segment_sequence
+
+    with one_line_errors():
+        seq = KittiSequence(seq_dir)
+        seg = build()
+        confusion = MosConfusion() if seq.has_labels else None
+        with progress(f"segmenting {seq.name}") as on_progress:
+            stage_ms = segment_sequence(seq, seg, out, confusion, on_progress)
+    console.print(stage_table(f"{seg.model_name} ({seg.cfg.motion.mode}) ms per frame{title}",
+                              stage_ms))
+    console.print(f"predictions: {out}/sequences/{seq.name}/predictions")
+    if confusion is not None:
+        console.print(rows_table(f"{seq.name}: moving IoU", confusion.result().to_rows()))
+
+
+@app.command()
+def kitti(seq_dir: Path,
+          out: Annotated[Path, typer.Option(help="predictions root (benchmark layout)")],
+          model: ModelOpt = None, mode: Mode = "delayed", preset: Preset = "hdl64",
+          config: ConfigOpt = None) -> None:
+    """Segment a SemanticKITTI sequence; write .label predictions; print IoU if labels exist."""
+    from .segmenter import Segmenter
+
+    _segment_kitti(seq_dir, out, lambda: Segmenter(runtime_config(preset, mode, config, model)),
+                   "")
+
+
+@app.command()
+def baseline(seq_dir: Path,
+             out: Annotated[Path, typer.Option(help="predictions root (benchmark layout)")],
+             mode: Mode = "delayed", preset: Preset = "hdl64", config: ConfigOpt = None) -> None:
+    """The geometric baseline (motion thresholds + connected components, no network)."""
+    from .baseline import baseline_segmenter
+
+    cfg = runtime_config(preset, mode, config).with_overrides(grid={"mask_out_of_grid": True})
+    _segment_kitti(seq_dir, out, lambda: baseline_segmenter(cfg), " (no network)")
+
+
+@app.command()
+def train(config: Annotated[Path, typer.Argument(help="training config YAML")],
+          resume: Annotated[bool, typer.Option(help="continue from the last checkpoint")] =
+          False,
+          show_progress: Annotated[bool, typer.Option("--progress/--no-progress")] = True
+          ) -> None:
+    """Train a model (CPU, or GPUs with torchrun --nproc_per_node K); exports the best one."""
+    with one_line_errors():
+        from .training import train as run_train
+
+        summary = run_train(config, resume=resume, progress=show_progress)
+    console.print(f"best val moving IoU {summary.best_val_iou} at epoch {summary.best_epoch}; "
+                  f"model: {summary.model_path}")
+
+
+@app.command()
+def export(out_model: Path,
+           arch: Annotated[str, typer.Option(help="motionbev, motionbev-d0, motionbev-lite, "
+                                                  "motionbev-lite-d0")] = "motionbev-lite",
+           weights: Annotated[Path | None, typer.Option(
+               help="training checkpoint (best.pt / last.pt); omitted: untrained weights")] =
+           None,
+           mode: Mode = "delayed", preset: Preset = "hdl64", config: ConfigOpt = None) -> None:
+    """Write a TorchScript model file with its config embedded."""
+    with one_line_errors():
+        from .model.arch import get_preset
+        from .model.modelfile import config_for_arch, export_model, load_model
+        from .model.network import MotionBEVNet
+        from .training.checkpoint import read_weights
+
+        arch_cfg = get_preset(arch)
+        cfg = config_for_arch(arch_cfg, runtime_config(preset, mode, config))
+        net = MotionBEVNet(arch_cfg)
+        provenance = {"source": "untrained (random initialisation)"}
+        if weights is not None:
+            net.load_state_dict(read_weights(weights))
+            provenance = {"source": f"training checkpoint {weights.name}"}
+        path = export_model(net.eval(), arch_cfg, cfg, out_model, provenance)
+        loaded = load_model(path, runtime=cfg)
+    console.print(f"wrote {path}: {loaded.arch.name} ({cfg.motion.mode}), grid "
+                  f"{loaded.arch.grid_size}")
+
+
+@app.command("import-checkpoint")
+def import_checkpoint(authors_pt: Path, out_model: Path, preset: Preset = "hdl64",
+                      config: ConfigOpt = None) -> None:
+    """Import the authors' published state_dict (e.g. MotionBEV-kitti-val-76.54.pt)."""
+    with one_line_errors():
+        from .model.modelfile import import_checkpoint_to_model, load_model
+
+        cfg = runtime_config(preset, "delayed", config)
+        path = import_checkpoint_to_model(authors_pt, out_model, cfg)
+        loaded = load_model(path)
+    console.print(f"wrote {path}: {loaded.arch.name}, {loaded.arch.motion_channels} motion "
+                  f"channels, grid {loaded.arch.grid_size}")
+
+
+@app.command()
+def simulate(out: Path,
+             sequences: Annotated[int, typer.Option(help="how many sequences")] = 3,
+             frames: Annotated[int, typer.Option(help="frames per sequence")] = 200,
+             sensor: Annotated[str, typer.Option(help="hdl64 vlp16 vlp32 os1-128 livox-avia")] =
+             "hdl64",
+             seed: Annotated[int, typer.Option(help="base seed (sequence i: SeedSequence([seed, "
+                                                    "i]))")] = 0) -> None:
+    """Write simulated SemanticKITTI-format sequences (labels include moving agents)."""
+    with one_line_errors():
+        from .datasets.synthetic import simulate as run_simulation
+
+        done = 0
+        with progress(f"simulating {sensor}") as on_progress:
+            def tick(n: int) -> None:
+                nonlocal done
+                done += n
+                on_progress(done, sequences * frames)
+
+            paths = run_simulation(out, sequences, frames, sensor, seed, progress=tick)
+    for path in paths:
+        console.print(f"wrote {path}")
 
 
 def main() -> None:
-    """Entry point: typed errors become one actionable line and exit code 2."""
-    try:
-        app()
-    except MotionBEVError as exc:
-        err_console.print(f"[red]error:[/red] {exc}")
-        raise SystemExit(2) from None
+    """Entry point of the ``motionbev`` console script."""
+    app()
 
 
 if __name__ == "__main__":

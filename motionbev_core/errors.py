@@ -39,3 +39,7 @@ class DatasetError(MotionBEVError):
 
 class BagError(MotionBEVError):
     """A bag cannot be read or written as asked."""
+
+
+class TrainingError(MotionBEVError):
+    """Training cannot go on (e.g. the loss diverged)."""

@@ -31,6 +31,7 @@ from .datasets.semantickitti import (
     MOS_MOVING,
     MOS_STATIC,
     mos_classes,
+    predictions_dir,
     read_labels,
     read_points,
     read_prediction_file,
@@ -96,8 +97,8 @@ class MosReport:
         return self.scores["semantic-kitti-api"].iou_moving
 
     def to_rows(self) -> list[tuple[str, ...]]:
-        """Table rows (matching TABLE_COLUMNS): per convention, overall then each band."""
-        rows = []
+        """Table rows, header (TABLE_COLUMNS) first: per convention, overall then each band."""
+        rows = [TABLE_COLUMNS]
         for name, sc in self.scores.items():
             confs = [sc.confusion, *sc.band_confusion]
             ious = [sc.iou_moving, *sc.band_iou_moving]
@@ -195,11 +196,15 @@ def evaluate_dirs(gt_seq_dir: Path | str, pred_dir: Path | str,
                   band_edges_m: tuple[float, ...] = RANGE_BAND_EDGES_M) -> MosReport:
     """Score a folder of prediction ``.label`` files against a sequence's ``labels/``.
 
-    Frames are paired by file name; a missing or extra prediction file, or one whose length
-    differs from the GT, raises DatasetError naming it. If the sequence has ``velodyne/``,
-    its scans give the range bands (each must be present and match the GT length).
+    ``pred_dir`` is the folder of ``.label`` files, or a benchmark root holding
+    ``sequences/<seq>/predictions`` (``<seq>`` = the GT folder's name). Frames are paired by
+    file name; a missing or extra prediction file, or one whose length differs from the GT,
+    raises DatasetError naming it. If the sequence has ``velodyne/``, its scans give the
+    range bands (each must be present and match the GT length).
     """
     gt_seq_dir, pred_dir = Path(gt_seq_dir), Path(pred_dir)
+    if (pred_dir / "sequences").is_dir():
+        pred_dir = predictions_dir(pred_dir, gt_seq_dir.name)
     gt_files = sorted((gt_seq_dir / "labels").glob("*.label"))
     if not gt_files:
         raise DatasetError(f"{gt_seq_dir / 'labels'}: no ground-truth .label files")

@@ -7,7 +7,7 @@ newer n_last scans (L) is compared:
 - "vanished" R_v = P - L: height that was there and is gone (written to the older scans);
 - "appeared" R_a = L - P: height that is new (written to the newer scans).
 
-A residual is kept only where the minuend is in [min_height, max_height], is more than
+A residual is kept only where the minuend is in [min_height, max_height], is at least
 1 / ratio times the subtrahend, and (with occlusion on) the subtrahend's cell is not beyond the
 farthest occupied cell of its angular row. Channel k of scan j holds the residual computed when
 scan j + k was the newest: 0..n_last-1 "appeared", n_last..N-1 "vanished" (the authors' layout).
@@ -25,6 +25,7 @@ from dataclasses import dataclass
 from typing import Any, Protocol
 
 import numpy as np
+import torch
 
 from .config import GridConfig, MotionConfig, MotionImageConfig
 from .errors import ConfigError, ScanError
@@ -43,7 +44,9 @@ class MotionOutput:
 class ImageGeometry(Protocol):
     """Maps points (in the frame of the newest scan) to 1-D cell keys of a 2-D height image."""
 
-    shape: tuple[int, int]
+    shape: tuple[int, int]   # the image, in key order (key = row * shape[1] + column)
+    range_axis: int          # the axis along which range varies
+    far_first: bool          # whether index 0 on that axis is the far end
 
     @property
     def num_cells(self) -> int: ...
@@ -52,16 +55,16 @@ class ImageGeometry(Protocol):
         """int64 [M] keys of float32 points [3, M]; ``num_cells`` for points outside the image."""
         ...
 
-    def rows_far_first(self, image: np.ndarray) -> np.ndarray:
-        """View of an image of ``shape`` as [angle, range] with the far range end first."""
-        ...
-
 
 class ReferenceImage:
     """The authors' generator image: yaw rows x range columns, column 0 = far range.
 
     Float32 arithmetic in the generator's order: 3-D range, ``atan2(y, x)``, open bounds.
+    A ``yaw_limit`` below pi also bounds the yaw, like the generator's Livox variant.
     """
+
+    range_axis = 1
+    far_first = True
 
     def __init__(self, cfg: MotionImageConfig) -> None:
         self.cfg = cfg
@@ -76,65 +79,113 @@ class ReferenceImage:
     def cell_keys(self, xyz: np.ndarray) -> np.ndarray:
         cfg, (rows, cols) = self.cfg, self.shape
         x, y, z = xyz
-        rho = np.sqrt(x * x + y * y + z * z)
+        rho = x * x
+        rho += y * y
+        rho += z * z
+        np.sqrt(rho, out=rho)
         yaw = np.arctan2(y, x)
         valid = (rho > cfg.range_min) & (rho < cfg.range_max) & (z < cfg.z_max) & (z > cfg.z_min)
         if self._limit_yaw:
             valid &= (yaw < cfg.yaw_limit) & (yaw > -cfg.yaw_limit)
-        # clamp-then-truncate equals the generator's floor-then-clamp for every value
-        col = (1.0 - (rho - cfg.range_min) / self._span) * cols
-        row = 0.5 * (yaw / cfg.yaw_limit + 1.0) * rows
-        np.clip(col, 0, cols - 1, out=col)
-        np.clip(row, 0, rows - 1, out=row)
-        keys = row.astype(np.intp)
-        keys *= cols
-        keys += col.astype(np.intp)
-        keys[~valid] = self.num_cells
-        return keys
-
-    def rows_far_first(self, image: np.ndarray) -> np.ndarray:
-        return image
+        # the generator's float32 expressions, in place; clamp-then-floor equals its
+        # floor-then-clamp (both coordinates are >= 0 wherever valid)
+        col = rho - cfg.range_min
+        col /= self._span
+        np.subtract(1.0, col, out=col)
+        col *= cols
+        np.minimum(col, cols - 1, out=col)
+        row = np.divide(yaw, cfg.yaw_limit, out=yaw)
+        row += 1.0
+        row *= 0.5
+        row *= rows
+        np.minimum(row, rows - 1, out=row)
+        np.floor(row, out=row)
+        row *= cols
+        row += np.floor(col, out=col)
+        row[~valid] = self.num_cells
+        return row.astype(np.intp)
 
 
 class NetworkImage:
     """The network's polar grid: keys are ``PolarGrid`` cell keys (i_rho * phi_bins + i_phi).
 
-    Same binning as :class:`PolarGrid` (float32 2-D rho and phi, float64 bins); a point counts
-    when rho and z lie inside the grid bounds (closed, like ``PolarProjection.in_grid``) and,
-    for a grid narrower than the full circle, phi too.
+    Bins equal :class:`PolarGrid`'s (float32 2-D rho and phi, binned in float64): they are
+    computed in float32 and the few points within float32 error of a bin edge are re-binned
+    in float64. A point counts when rho and z lie inside the grid bounds (closed, like
+    ``PolarProjection.in_grid``) and, for a grid narrower than the full circle, phi too.
     """
+
+    range_axis = 0
+    far_first = False
 
     def __init__(self, cfg: GridConfig) -> None:
         self.cfg = cfg
-        self._grid = PolarGrid(cfg)
         self.shape = (cfg.rho_bins, cfg.phi_bins)
+        self._interval = PolarGrid(cfg).interval
         self._limit_phi = cfg.phi_max - cfg.phi_min < 2 * math.pi - 1e-6
+        names = ("rho_min", "rho_max", "z_min", "z_max", "phi_min", "phi_max")
+        self._bounds32 = {n: _float32_bound(getattr(cfg, n), n.endswith("min")) for n in names}
+        # float32 bin coordinates (in bins) are off by less than 4 * 2**-24 * extent, with
+        # extent bounding the magnitudes involved; flag points within 4x that of an edge
+        mins = np.array([cfg.rho_min, cfg.phi_min])
+        extent = np.array([cfg.rho_bins, cfg.phi_bins]) + np.abs(mins) / self._interval[:2]
+        self._edge_eps = 16 * 2.0**-24 * float(extent.max())
+        self._offset32 = (mins - self._edge_eps * self._interval[:2]).astype(np.float32)
+        self._scale32 = (1.0 / self._interval[:2]).astype(np.float32)
 
     @property
     def num_cells(self) -> int:
         return self.shape[0] * self.shape[1]
 
     def cell_keys(self, xyz: np.ndarray) -> np.ndarray:
-        cfg, grid = self.cfg, self._grid
+        cfg, b = self.cfg, self._bounds32
         x, y, z = xyz
-        rho = np.sqrt(x * x + y * y).astype(np.float64)
-        phi = np.arctan2(y, x).astype(np.float64)
-        z64 = z.astype(np.float64)
-        valid = (rho >= cfg.rho_min) & (rho <= cfg.rho_max) & (z64 >= cfg.z_min)
-        valid &= z64 <= cfg.z_max
+        rho = x * x
+        rho += y * y
+        np.sqrt(rho, out=rho)
+        phi = np.arctan2(y, x)
+        valid = (rho >= b["rho_min"]) & (rho <= b["rho_max"]) & (z >= b["z_min"])
+        valid &= z <= b["z_max"]
         if self._limit_phi:
-            valid &= (phi >= cfg.phi_min) & (phi <= cfg.phi_max)
-        np.clip(phi, cfg.phi_min, cfg.phi_max, out=phi)
-        i_rho = np.floor((rho - cfg.rho_min) / grid.interval[0])
-        i_phi = np.floor((phi - cfg.phi_min) / grid.interval[1])
+            valid &= (phi >= b["phi_min"]) & (phi <= b["phi_max"])
+        # bin coordinates shifted up by edge_eps: a fraction below 2 * edge_eps means within
+        # float32 error of a bin edge or a grid end; those points are re-binned in float64
+        u = rho - self._offset32[0]
+        u *= self._scale32[0]
+        v = phi - self._offset32[1]
+        v *= self._scale32[1]
+        i_rho, i_phi = np.floor(u), np.floor(v)
+        u -= i_rho
+        v -= i_phi
+        near = np.minimum(u, v, out=u) < 2 * self._edge_eps
+        near &= valid
         i_rho *= cfg.phi_bins
         i_rho += i_phi
+        i_rho[~valid] = self.num_cells
         keys = i_rho.astype(np.intp)
-        keys[~valid] = self.num_cells
+        exact = np.flatnonzero(near)
+        if exact.size:
+            keys[exact] = self._exact_keys(rho[exact], phi[exact])
         return keys
 
-    def rows_far_first(self, image: np.ndarray) -> np.ndarray:
-        return image[::-1].T
+    def _exact_keys(self, rho: np.ndarray, phi: np.ndarray) -> np.ndarray:
+        """PolarGrid's float64 binning (rho inside the bounds)."""
+        cfg = self.cfg
+        phi64 = np.clip(phi.astype(np.float64), cfg.phi_min, cfg.phi_max)
+        i_rho = np.floor((rho.astype(np.float64) - cfg.rho_min) / self._interval[0])
+        i_phi = np.floor((phi64 - cfg.phi_min) / self._interval[1])
+        return (i_rho * cfg.phi_bins + i_phi).astype(np.intp)
+
+
+def _float32_bound(bound: float, lower: bool) -> np.float32:
+    """The float32 b32 with ``v >= b32 <=> v >= bound`` (lower) or ``v <= b32 <=> v <= bound``
+    for every float32 v."""
+    b32 = np.float32(bound)
+    if lower and float(b32) < bound:
+        return np.nextafter(b32, np.float32(np.inf))
+    if not lower and float(b32) > bound:
+        return np.nextafter(b32, np.float32(-np.inf))
+    return b32
 
 
 @dataclass
@@ -167,6 +218,12 @@ class MotionWindow:
             self.geometry = NetworkImage(grid)
         else:
             self.geometry = ReferenceImage(motion.image)
+        geo = self.geometry
+        n_range = geo.shape[geo.range_axis]
+        rank = np.arange(n_range, 0, -1, dtype=np.int32) if geo.far_first else \
+            np.arange(1, n_range + 1, dtype=np.int32)
+        # n - (position of each cell along its row counted from the far end), broadcastable
+        self._near_rank = rank.reshape([-1 if a == geo.range_axis else 1 for a in (0, 1)])
         self._delayed = motion.mode == "delayed"
         self._frames: deque[_Frame] = deque()
 
@@ -213,12 +270,12 @@ class MotionWindow:
         last = self._height_span(keys[cfg.n_prev:], heights[cfg.n_prev:])
         appeared = self._residual(last, prev)
         if not self._delayed:
-            np.take(appeared, keys[-1], out=newest.channels[0])
+            np.take(appeared, keys[-1], out=newest.channels[0], mode="clip")   # keys in range
             return
         vanished = self._residual(prev, last)
         for k in range(cfg.window):
             image = appeared if k < cfg.n_last else vanished
-            np.take(image, keys[-1 - k], out=frames[-1 - k].channels[k])
+            np.take(image, keys[-1 - k], out=frames[-1 - k].channels[k], mode="clip")
 
     def _height_span(self, keys: list[np.ndarray], heights: list[np.ndarray]) -> np.ndarray:
         """float32 [cells + 1]: max z - min z per cell (0 where empty); the extra cell is 0."""
@@ -236,33 +293,31 @@ class MotionWindow:
     def _residual(self, minuend: np.ndarray, subtrahend: np.ndarray) -> np.ndarray:
         """``minuend - subtrahend`` where the minuend is a significant height, else 0."""
         cfg = self.cfg
-        out = minuend - subtrahend
-        drop = cfg.ratio * minuend < subtrahend
-        drop |= minuend < cfg.min_height
-        drop |= minuend > cfg.max_height
+        cells = np.flatnonzero((minuend >= cfg.min_height) & (minuend <= cfg.max_height))
+        top, bottom = minuend[cells], subtrahend[cells]
+        keep = cfg.ratio * top >= bottom
         if cfg.occlusion:
-            drop |= self._occluded(subtrahend)
-        out[drop] = 0
+            keep &= ~self._occluded(subtrahend)[cells]
+        out = np.zeros_like(minuend)
+        out[cells[keep]] = (top - bottom)[keep]
         return out
 
     def _occluded(self, span: np.ndarray) -> np.ndarray:
-        """bool [cells + 1]: cells farther than the farthest non-empty span of their row."""
-        shape = self.geometry.shape
-        rows = self.geometry.rows_far_first(span[:-1].reshape(shape))
-        occupied = rows != 0
-        first = np.where(occupied.any(axis=1), occupied.argmax(axis=1), rows.shape[1])
+        """bool [cells + 1]: cells farther than the farthest non-zero span of their row."""
+        geo = self.geometry
+        image = span[:-1].reshape(geo.shape)
+        # (n - rank) of the farthest occupied cell, 0 for an empty row
+        reach = np.multiply(image != 0, self._near_rank).max(axis=geo.range_axis, keepdims=True)
         mask = np.zeros(span.shape, dtype=bool)
-        view = self.geometry.rows_far_first(mask[:-1].reshape(shape))
-        view[...] = np.arange(rows.shape[1]) < first[:, None]
+        np.greater(self._near_rank, reach, out=mask[:-1].reshape(geo.shape))
         return mask
 
 
 def _transform(transform: np.ndarray, xyz: np.ndarray) -> np.ndarray:
-    """Apply a float64 [4, 4] transform to float32 points [3, M], in float32."""
-    t32 = transform.astype(np.float32)
-    out = t32[:3, :3] @ xyz
-    out += t32[:3, 3:]
-    return out
+    """Apply a float64 [4, 4] transform to float32 points [3, M], in float32 (torch's addmm:
+    twice as fast as numpy's matmul for this shape)."""
+    t32 = torch.from_numpy(transform[:3].astype(np.float32))
+    return torch.addmm(t32[:, 3:], t32[:, :3], torch.from_numpy(xyz)).numpy()
 
 
 def _check_points(xyz: np.ndarray) -> np.ndarray:
@@ -272,7 +327,8 @@ def _check_points(xyz: np.ndarray) -> np.ndarray:
         raise ScanError(f"motion points must have shape [M, 3], got {arr.shape}")
     if not np.issubdtype(arr.dtype, np.floating):
         raise ScanError(f"motion points must be floating point, got {arr.dtype}")
-    arr = arr.astype(np.float32, copy=False)
-    if not np.isfinite(arr).all():
+    with np.errstate(over="ignore"):           # beyond float32 range: inf, rejected below
+        points = np.array(arr.T, dtype=np.float32, order="C")   # always a copy
+    if not np.isfinite(points).all():
         raise ScanError("motion points must be finite; remove non-finite rows first")
-    return np.ascontiguousarray(arr.T)
+    return points

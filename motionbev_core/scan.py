@@ -20,7 +20,8 @@ class Scan:
 
     ``xyz`` may contain non-finite rows; they become 'unknown'. ``fields`` is the full
     input record array (every input field, input order), carried to the outputs.
-    ``header`` is an opaque object (e.g. a ROS header) that outputs copy.
+    ``header`` is an opaque object (e.g. a ROS header) that outputs copy. ``time`` holds
+    per-point seconds since the start of the sweep when the driver provides them (deskewing).
     """
 
     xyz: np.ndarray
@@ -30,6 +31,7 @@ class Scan:
     fields: np.ndarray | None = None
     pose: np.ndarray | None = None
     header: Any = None
+    time: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         self.xyz = np.asarray(self.xyz)
@@ -47,6 +49,8 @@ class Scan:
             self.intensity = np.asarray(self.intensity, dtype=np.float32).reshape(-1)
             if len(self.intensity) != n:
                 raise ScanError(f"intensity has {len(self.intensity)} values for {n} points")
+        if self.time is not None and len(self.time) != n:
+            raise ScanError(f"time has {len(self.time)} values for {n} points")
         if self.fields is not None and len(self.fields) != n:
             raise ScanError(f"fields has {len(self.fields)} records for {n} points")
         if self.pose is not None:

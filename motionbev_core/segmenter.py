@@ -3,6 +3,8 @@
 ``push(scan)`` returns 0 or 1 results (delayed mode: the scan N-1 frames back; no-delay:
 this scan), ``flush()`` the rest at the end of a sequence. Every input point is labelled:
 0 static, 1 moving, 255 unknown (non-finite, or outside the grid when the model masks it).
+What labels the points is a :class:`Predictor`: the TorchScript network by default, or the
+geometric baseline (``baseline.BaselinePredictor``).
 """
 
 from __future__ import annotations
@@ -10,6 +12,7 @@ from __future__ import annotations
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Protocol
 
 import numpy as np
 import torch
@@ -33,6 +36,48 @@ def bundled_model_path(mode: str) -> Path:
     return path
 
 
+class Predictor(Protocol):
+    """Labels the in-grid points of one scan from their grid projection and motion channels."""
+
+    cfg: MotionBEVConfig  # the effective config (grid resolution as the predictor needs it)
+    name: str
+    device: str
+
+    def predict(self, proj: PolarProjection, xyz: np.ndarray,
+                channels: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(label uint8 [M] 0/1, moving probability float32 [M]) for M in-grid points."""
+        ...
+
+
+class NetworkPredictor:
+    """The TorchScript model file, on the configured device and thread count."""
+
+    def __init__(self, cfg: MotionBEVConfig, model_path: str | Path | None = None) -> None:
+        path = model_path or cfg.model.path or bundled_model_path(cfg.motion.mode)
+        torch.set_num_threads(cfg.model.num_threads)
+        self.model: LoadedModel = load_model(path, runtime=cfg, device=cfg.model.device)
+        mg = self.model.cfg.grid
+        self.cfg = cfg.with_overrides(grid={"rho_bins": mg.rho_bins, "phi_bins": mg.phi_bins,
+                                            "z_bins": mg.z_bins,
+                                            "mask_out_of_grid": mg.mask_out_of_grid})
+        self.name = self.model.arch.name
+        self.device = self.model.device
+        self._dev = torch.device(self.device)
+
+    def predict(self, proj: PolarProjection, xyz: np.ndarray,
+                channels: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        dev = self._dev
+        feat = torch.from_numpy(proj.features).to(dev)
+        motion = torch.from_numpy(np.ascontiguousarray(channels)).to(dev)
+        index = torch.from_numpy(proj.index).to(dev)
+        batch = torch.zeros(len(index), dtype=torch.int64, device=dev)
+        with torch.inference_mode():
+            logits = self.model.module(feat, motion, index, batch, 1).float()
+            prob = torch.softmax(logits, dim=1)[:, 1]
+            pred = logits.argmax(dim=1).to(torch.uint8)
+        return pred.cpu().numpy(), prob.cpu().numpy()
+
+
 @dataclass
 class _Pending:
     """What the window keeps for a scan until its motion channels are complete."""
@@ -44,17 +89,12 @@ class _Pending:
 
 
 class Segmenter:
-    """Streams scans through MotionWindow + PolarGrid + the TorchScript model."""
+    """Streams scans through MotionWindow + PolarGrid + a predictor (the network by default)."""
 
-    def __init__(self, cfg: MotionBEVConfig, model_path: str | Path | None = None) -> None:
-        path = model_path or cfg.model.path or bundled_model_path(cfg.motion.mode)
-        torch.set_num_threads(cfg.model.num_threads)
-        self.model: LoadedModel = load_model(path, runtime=cfg, device=cfg.model.device)
-        mg = self.model.cfg.grid
-        self.cfg = cfg.with_overrides(grid={"rho_bins": mg.rho_bins, "phi_bins": mg.phi_bins,
-                                            "z_bins": mg.z_bins,
-                                            "mask_out_of_grid": mg.mask_out_of_grid})
-        self.device = torch.device(self.model.device)
+    def __init__(self, cfg: MotionBEVConfig, model_path: str | Path | None = None,
+                 predictor: Predictor | None = None) -> None:
+        self.predictor = predictor or NetworkPredictor(cfg, model_path)
+        self.cfg = self.predictor.cfg
         self.grid = PolarGrid(self.cfg.grid)
         self.window = MotionWindow(self.cfg.motion, self.cfg.grid)
         self.resets = 0
@@ -62,7 +102,11 @@ class Segmenter:
 
     @property
     def model_name(self) -> str:
-        return self.model.arch.name
+        return self.predictor.name
+
+    @property
+    def device(self) -> str:
+        return self.predictor.device
 
     @property
     def delay_frames(self) -> int:
@@ -100,17 +144,30 @@ class Segmenter:
         """Time jump or pose loss: finish the pending scans, then start a fresh window."""
         return self.flush()
 
+    def is_time_jump(self, stamp_ns: int) -> bool:
+        """Would a scan at ``stamp_ns`` restart the window (stamp going back, or a gap)?"""
+        last = self._last_stamp_ns
+        return last is not None and not 0 < stamp_ns - last <= self.cfg.motion.max_gap_s * 1e9
+
+    def warmup(self, runs: int = 2) -> None:
+        """Label a dummy scan so the first real scans are not slow (TorchScript optimises on
+        its first calls). Leaves the window untouched."""
+        rng = np.random.default_rng(0)
+        n = 2048
+        rho = rng.uniform(self.cfg.grid.rho_min, self.cfg.grid.rho_max, n)
+        phi = rng.uniform(self.cfg.grid.phi_min, self.cfg.grid.phi_max, n)
+        xyz = np.stack([rho * np.cos(phi), rho * np.sin(phi), rng.uniform(-1.5, 1.0, n)], 1)
+        scan = Scan(xyz=xyz.astype(np.float32), stamp_ns=0)
+        channels = np.zeros((n, self.cfg.motion.channels), dtype=np.float32)
+        for _ in range(runs):
+            self._infer(_Pending(scan, np.arange(n), self.grid.project(scan.xyz)), channels)
+
     def _check_time(self, stamp_ns: int) -> list[Result]:
-        last, self._last_stamp_ns = self._last_stamp_ns, stamp_ns
-        if last is None:
-            return []
-        gap_s = (stamp_ns - last) * 1e-9
-        if gap_s <= 0 or gap_s > self.cfg.motion.max_gap_s:
-            self.resets += 1
-            results = self.reset()
-            self._last_stamp_ns = stamp_ns
-            return results
-        return []
+        jump = self.is_time_jump(stamp_ns)
+        results = self.reset() if jump else []
+        self.resets += int(jump)
+        self._last_stamp_ns = stamp_ns
+        return results
 
     def _infer(self, pending: _Pending, channels: np.ndarray) -> Result:
         t0 = time.perf_counter()
@@ -119,19 +176,17 @@ class Segmenter:
         moving_prob = np.full(len(scan), np.nan, dtype=np.float32)
         sel = np.flatnonzero(proj.in_grid)
         if len(sel):
-            dev = self.device
-            feat = torch.from_numpy(proj.features[sel]).to(dev)
-            motion = torch.from_numpy(np.ascontiguousarray(channels[sel])).to(dev)
-            index = torch.from_numpy(proj.index[sel]).to(dev)
-            batch = torch.zeros(len(sel), dtype=torch.int64, device=dev)
-            with torch.inference_mode():
-                logits = self.model.module(feat, motion, index, batch, 1)
-                prob = torch.softmax(logits.float(), dim=1)[:, 1].cpu().numpy()
-                pred = logits.argmax(dim=1).to(torch.uint8).cpu().numpy()
             point_idx = pending.finite_idx[sel]
-            label[point_idx] = pred
-            moving_prob[point_idx] = prob
+            label[point_idx], moving_prob[point_idx] = self.predictor.predict(
+                _subset(proj, sel), scan.xyz[point_idx], channels[sel])
         timings = dict(pending.timings_ms)
         timings["network"] = (time.perf_counter() - t0) * 1e3
         timings["total"] = sum(timings.values())
         return Result(scan=scan, label=label, moving_prob=moving_prob, timings_ms=timings)
+
+
+def _subset(proj: PolarProjection, sel: np.ndarray) -> PolarProjection:
+    if len(sel) == len(proj.in_grid):
+        return proj
+    return PolarProjection(proj.index[sel], proj.features[sel], proj.in_grid[sel],
+                           proj.cell_key[sel], proj.voxel_key[sel])

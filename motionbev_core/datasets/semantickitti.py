@@ -389,7 +389,6 @@ def write_sequence(
 
     poses, labelled = [], None
     for i, (points, labels, pose) in enumerate(frames):
-        _write_frame(velodyne, label_dir, i, points, labels)
         if labelled is None:
             labelled = labels is not None
         elif labelled != (labels is not None):
@@ -398,6 +397,7 @@ def write_sequence(
             poses.append(check_pose(pose))
         except PoseError as exc:
             raise DatasetError(f"frame {i}: {exc}") from exc
+        _write_frame(velodyne, label_dir, i, points, labels)
     times = np.asarray(times, dtype=np.float64).reshape(-1)
     if not poses or len(times) != len(poses):
         raise DatasetError(f"{len(times)} times for {len(poses)} frames (need one per frame)")

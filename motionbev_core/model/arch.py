@@ -38,7 +38,7 @@ class ArchConfig:
     def __post_init__(self) -> None:
         object.__setattr__(self, "grid_size", tuple(int(v) for v in self.grid_size))
         object.__setattr__(self, "pointnet_dims", tuple(int(v) for v in self.pointnet_dims))
-        rho, phi, z = _check_grid(self.grid_size)
+        _check_grid(self.grid_size)
         _check(self.motion_channels >= 1, "motion_channels", "must be >= 1")
         _check(self.width >= 2 and self.width % 2 == 0, "width",
                "must be an even number >= 2 (the motion encoder uses width/2)")
@@ -79,22 +79,29 @@ def _check(ok: bool, name: str, what: str) -> None:
         raise ConfigError(f"arch.{name} {what}")
 
 
-def _check_grid(grid_size: tuple[int, ...]) -> tuple[int, int, int]:
+def _check_grid(grid_size: tuple[int, ...]) -> None:
     _check(len(grid_size) == 3, "grid_size", f"must be (rho, phi, z) bins, got {grid_size}")
     rho, phi, z = grid_size
     _check(rho >= MIN_BEV_BINS and phi >= MIN_BEV_BINS, "grid_size",
            f"needs rho and phi bins >= {MIN_BEV_BINS} (four 2x2 poolings), got {grid_size}")
     _check(z >= 1, "grid_size", f"needs z bins >= 1, got {grid_size}")
-    return rho, phi, z
 
 
 REFERENCE_GRID = (480, 360, 32)
 
+# motionbev-lite: half the reference resolution (0.2 m x 2 deg x 0.4 m cells), U-Net width 8 and a
+# one-hidden-layer PointNet. On 2 CPU cores a 120k-point scan takes ~25 ms (best of 12, shared
+# machine) against ~27 ms with PointNet (32, 64), ~29 ms with (16, 32, 64) and ~38 ms with
+# (16, 32, 64, 64); width 16 roughly doubles the time. See bench/network_flops.py.
+
+_LITE = ArchConfig("motionbev-lite", motion_channels=8, grid_size=(240, 180, 16), width=8,
+                   pointnet_dims=(32, 32), compression=16)
+
 ARCH_PRESETS: dict[str, ArchConfig] = {
     "motionbev": ArchConfig("motionbev", motion_channels=8, grid_size=REFERENCE_GRID),
     "motionbev-d0": ArchConfig("motionbev-d0", motion_channels=1, grid_size=REFERENCE_GRID),
-    "motionbev-lite": ArchConfig("motionbev-lite", motion_channels=8, grid_size=(240, 180, 16),
-                                 width=8, pointnet_dims=(16, 32, 64, 64), compression=16),
+    "motionbev-lite": _LITE,
+    "motionbev-lite-d0": _LITE.replace(name="motionbev-lite-d0", motion_channels=1),
 }
 
 

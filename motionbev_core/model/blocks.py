@@ -12,26 +12,42 @@ from torch import Tensor, nn
 
 LEAKY_SLOPE = 0.01
 DROPBLOCK_SIZE = 7   # the reference's up blocks
+RING_STRIP_MIN_WIDTH = 128   # >= 2; measured on CPU: the strip wins above ~100 columns
 
 
 class RingConv2d(nn.Conv2d):
     """3x3 conv keeping H x W: zero padding on H (rho); on W (phi) a ring pad (last column
-    left, first column right) when ``circular``, else zero padding."""
+    left, first column right) when ``circular``, else zero padding.
+
+    On wide maps the ring pad is not materialised: the zero-padded conv is right except in the
+    first and last columns, which are recomputed from a 4-column strip (last two + first two
+    columns). On narrow maps, where the strip conv's fixed cost dominates, the pad is copied.
+    Both give the same values.
+    """
 
     def __init__(self, in_ch: int, out_ch: int, circular: bool) -> None:
-        super().__init__(in_ch, out_ch, 3, padding=(1, 0) if circular else (1, 1))
+        super().__init__(in_ch, out_ch, 3, padding=1)
         self.circular = circular
+        self.strip_min_width = RING_STRIP_MIN_WIDTH
 
     def forward(self, x: Tensor) -> Tensor:
-        if self.circular:
-            x = torch.cat([x[:, :, :, -1:], x, x[:, :, :, :1]], dim=3)
-        return self._conv_forward(x, self.weight, self.bias)
+        if not self.circular:
+            return self._conv_forward(x, self.weight, self.bias)
+        if x.size(3) < self.strip_min_width:
+            padded = torch.cat([x[:, :, :, -1:], x, x[:, :, :, :1]], dim=3)
+            return F.conv2d(padded, self.weight, self.bias, 1, (1, 0))
+        out = self._conv_forward(x, self.weight, self.bias)
+        edge = F.conv2d(torch.cat([x[:, :, :, -2:], x[:, :, :, :2]], dim=3),
+                        self.weight, self.bias, 1, (1, 0))
+        out[:, :, :, -1:] = edge[:, :, :, :1]
+        out[:, :, :, :1] = edge[:, :, :, -1:]
+        return out
 
 
 def cbl(in_ch: int, out_ch: int, circular: bool) -> nn.Sequential:
     """Ring conv -> BN -> LeakyReLU(0.01)."""
     return nn.Sequential(RingConv2d(in_ch, out_ch, circular), nn.BatchNorm2d(out_ch),
-                         nn.LeakyReLU(LEAKY_SLOPE))
+                         nn.LeakyReLU(LEAKY_SLOPE, inplace=True))
 
 
 class SingleConv(nn.Module):

@@ -1,4 +1,4 @@
-"""MotionBEV network: PointNet -> column max -> BEV images -> co-attention U-Net -> per-point logits.
+"""MotionBEV network: PointNet, column max, BEV images, co-attention U-Net, per-point logits.
 
 Plain PyTorch, TorchScript-scriptable. With the reference ``ArchConfig`` the state_dict keys are
 the authors' keys (``pt_model_in.*``, ``BEV_model.network.*``, ``fea_compression.0.*``) minus the
@@ -20,13 +20,16 @@ from .amcm import AMCM
 from .arch import POINT_FEATURES, ArchConfig
 from .blocks import Down, InConv, Up
 
+POINT_CHUNK = 8192   # points per PointNet chunk at inference
+
 
 def pointnet(in_dim: int, dims: tuple[int, ...]) -> nn.Sequential:
     """BN1d(in) -> [Linear -> BN -> ReLU] per hidden size -> Linear (no BN, no activation)."""
     layers: OrderedDict[str, nn.Module] = OrderedDict(bn1=nn.BatchNorm1d(in_dim))
     prev = in_dim
     for k, dim in enumerate(dims[:-1], start=1):
-        layers[f"layer{k}"] = nn.Sequential(nn.Linear(prev, dim), nn.BatchNorm1d(dim), nn.ReLU())
+        layers[f"layer{k}"] = nn.Sequential(nn.Linear(prev, dim), nn.BatchNorm1d(dim),
+                                            nn.ReLU(inplace=True))
         prev = dim
     layers["out"] = nn.Linear(prev, dims[-1])
     return nn.Sequential(layers)
@@ -100,11 +103,30 @@ class BEVModel(nn.Module):
         return self.network(appearance, motion, columns)
 
 
-def column_max(values: Tensor, inverse: Tensor, n_columns: int) -> Tensor:
-    """Element-wise max of ``values`` [M, C] over the points of each column -> [n_columns, C]."""
-    out = values.new_zeros(n_columns, values.size(1))
+def occupied_columns(key: Tensor, n_cells: int) -> tuple[Tensor, Tensor]:
+    """Sorted distinct values of ``key`` [M] (flat column indices in [0, n_cells)) and each
+    point's position among them: ``torch.unique(key, sorted=True, return_inverse=True)`` through a
+    dense table, without a sort."""
+    occupied = torch.zeros(n_cells, dtype=torch.bool, device=key.device)
+    occupied.index_fill_(0, key, True)
+    columns = occupied.nonzero().squeeze(1)
+    slot = torch.empty(n_cells, dtype=torch.int64, device=key.device)
+    slot.index_copy_(0, columns, torch.arange(columns.numel(), device=key.device))
+    return columns, slot.index_select(0, key)
+
+
+def max_into(out: Tensor, values: Tensor, inverse: Tensor) -> Tensor:
+    """out[c] = max(out[c], max of values [M, C] over the points with inverse == c), in place."""
     index = inverse.unsqueeze(1).expand(-1, values.size(1))
-    return out.scatter_reduce(0, index, values, "amax", include_self=False)
+    return out.scatter_reduce_(0, index, values, "amax", include_self=True)
+
+
+def column_max(values: Tensor, inverse: Tensor, n_columns: int) -> Tensor:
+    """Element-wise max of ``values`` [M, C] over the points of each column -> [n_columns, C].
+    Every column has a point, so the -inf start never survives (same result as
+    ``include_self=False``, at half the cost)."""
+    out = values.new_full((n_columns, values.size(1)), float("-inf"))
+    return max_into(out, values, inverse)
 
 
 def scatter_image(values: Tensor, columns: Tensor, batch_size: int, h: int, w: int) -> Tensor:
@@ -123,10 +145,25 @@ class MotionBEVNet(nn.Module):
         self.grid_rho, self.grid_phi, self.grid_z = arch.grid_size
         self.motion_channels = arch.motion_channels
         self.point_features = POINT_FEATURES
+        self.point_dim = arch.pointnet_dims[-1]
+        self.point_chunk = POINT_CHUNK
         self.pt_model_in = pointnet(POINT_FEATURES, arch.pointnet_dims)
         self.BEV_model = BEVModel(arch)
         self.fea_compression = nn.Sequential(nn.Linear(arch.pointnet_dims[-1], arch.compression),
                                              nn.ReLU())
+
+    def pooled_point_features(self, point_feat: Tensor, inverse: Tensor, n: int) -> Tensor:
+        """Column max of the PointNet output [n, D]. In eval mode the points run in chunks that
+        are max-reduced in place (same values, a fraction of the memory traffic); training runs
+        them at once so that the BatchNorm statistics cover the whole batch."""
+        if self.training:
+            return column_max(self.pt_model_in(point_feat), inverse, n)
+        pooled = point_feat.new_full((n, self.point_dim), float("-inf"))
+        chunk = self.point_chunk
+        for start in range(0, point_feat.size(0), chunk):
+            part = self.pt_model_in(point_feat[start:start + chunk])
+            max_into(pooled, part, inverse[start:start + chunk])
+        return pooled
 
     def forward(self, point_feat: Tensor, motion: Tensor, voxel_index: Tensor,
                 batch_index: Tensor, batch_size: int) -> Tensor:
@@ -137,11 +174,11 @@ class MotionBEVNet(nn.Module):
                              f"[M, {self.motion_channels}]")
         h, w = self.grid_rho, self.grid_phi
         key = (batch_index * h + voxel_index[:, 0]) * w + voxel_index[:, 1]
-        columns, inverse = torch.unique(key, sorted=True, return_inverse=True)
+        columns, inverse = occupied_columns(key, batch_size * h * w)
         n = columns.numel()
-        pooled = column_max(self.pt_model_in(point_feat), inverse, n)
+        pooled = self.pooled_point_features(point_feat, inverse, n)
         appearance = scatter_image(self.fea_compression(pooled), columns, batch_size, h, w)
         motion_image = scatter_image(column_max(motion, inverse, n), columns, batch_size, h, w)
-        logits = self.BEV_model(appearance, motion_image, columns).view(n, self.grid_z, 2)
-        return logits[inverse, voxel_index[:, 2]]
+        logits = self.BEV_model(appearance, motion_image, columns).view(n * self.grid_z, 2)
+        return logits.index_select(0, inverse * self.grid_z + voxel_index[:, 2])
 

@@ -1,0 +1,33 @@
+# motionbev_node parameters, with their defaults:
+#   ros2 run motionbev_ros motionbev_node --ros-args --params-file config/motionbev.yaml
+# "/**" applies to the node under any name or namespace. (read-only) = takes effect at start only.
+/**:
+  ros__parameters:
+    # --- inputs (read-only) ---
+    points_topic: points            # sensor_msgs/PointCloud2 from the LiDAR driver
+    odom_topic: odom                # nav_msgs/Odometry (pose_source: odometry), pose of the base frame
+    input_reliability: best_effort  # best_effort (SensorDataQoS, live) | reliable (bag replay)
+    queue_depth: 1                  # scans waiting for the worker; newest wins, drops are counted
+
+    # --- poses ---
+    pose_source: odometry           # odometry | kiss_icp (in-process, published on ~/odometry)
+    lidar_to_base: [0.0, 0.0, 0.0, 0.0, 0.0, 0.0]  # T_base_lidar: x y z (m) roll pitch yaw (rad)
+    pose_tolerance_s: 0.02          # extrapolation allowed past the buffered odometry (dynamic)
+    pose_wait_s: 0.25               # wall time a cloud waits for newer odometry (dynamic)
+
+    # --- model and config (read-only; mapped onto motionbev_core.config) ---
+    sensor_preset: hdl64            # hdl64 | livox-avia | os1-128 | vlp16 | vlp32
+    config_file: ""                 # core config YAML replacing the preset as the base config
+    mode: delayed                   # delayed (labels 0.7 s late) | no_delay        (motion.mode)
+    max_gap_s: 1.0                  # larger stamp gaps / going back restart the window
+    model_path: ""                  # TorchScript model file; "" = bundled default for the mode
+    device: cpu                     # cpu | cuda | auto                              (model.device)
+    num_threads: 2                  # torch CPU threads                         (model.num_threads)
+
+    # --- outputs (read-only unless marked) ---
+    output_depth: 10                # reliable, keep last N
+    publish_labeled: true           # ~/labeled: all points and fields + label + moving_prob
+    publish_moving: true            # ~/moving
+    publish_static: true            # ~/static
+    static_includes_out_of_range: true  # ~/static keeps finite points outside the grid (dynamic)
+    diagnostics_period_s: 1.0       # /diagnostics report period

@@ -1,0 +1,405 @@
+"""Offline bag -> bag segmentation (``motionbev bag``): the same Segmenter as the live node.
+
+The output is a new rosbag2 that holds every input message (rosbag2 input: byte-identical, same
+topic, type, serialization, QoS and bag time; ROS 1 input: the same content converted to ROS 2
+CDR, see ``datasets.rosbag``) plus, per labelled scan:
+
+- ``/mos/labeled``: every input point in input order with all input fields + ``label`` (uint8)
+  + ``moving_prob`` (float32, NaN where unknown);
+- ``/mos/moving`` and ``/mos/static``: the input fields of the moving / static points
+  (static optionally includes the finite points outside the grid);
+- ``/mos/odometry`` (with KISS-ICP only): the pose used for the scan.
+
+Each is stamped with the scan's own header stamp, as bag time and header. Poses come from an
+odometry topic (nav_msgs/Odometry or geometry_msgs/PoseStamped, interpolated at the cloud stamp
+by :class:`PoseInterpolator`; the odometry child frame is moved to the cloud frame with
+``/tf_static`` when the two differ) or from in-process KISS-ICP (deskewed with the per-point time
+field when there is one). A frame that cannot be decoded or has no pose is counted, never fatal.
+"""
+
+from __future__ import annotations
+
+import time
+from collections import Counter, deque
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Protocol
+
+import numpy as np
+
+from .config import MotionBEVConfig
+from .datasets.rosbag import (
+    ODOMETRY,
+    POINTCLOUD2,
+    BagMessage,
+    BagReader,
+    BagWriter,
+    TopicSpec,
+    check_output_path,
+    copy_connections,
+    jazzy_typestore,
+    odometry_msg,
+    uncopyable_warning,
+)
+from .errors import BagError, CloudFormatError, PoseError, PoseUnavailable, ScanError
+from .odometry import KissIcpOdometry, PoseInterpolator, pose_from_msg, pose_from_odometry_fields
+from .pointcloud2 import result_clouds, rosbags_factory, to_scan
+from .scan import LABEL_MOVING, LABEL_UNKNOWN, Result, Scan, check_pose
+from .segmenter import Segmenter
+
+MOS_TOPICS = {"labeled": "/mos/labeled", "moving": "/mos/moving", "static": "/mos/static"}
+MOS_ODOM_TOPIC = "/mos/odometry"
+KISS_ODOM_FRAME = "odom"
+POSE_TYPES = (ODOMETRY, "geometry_msgs/msg/PoseStamped")
+TF_STATIC_TOPIC = "/tf_static"
+TF_MESSAGE = "tf2_msgs/msg/TFMessage"
+# Offline, every pose is read up front: nothing is trimmed, no clock restart is assumed.
+_KEEP_ALL_S = 1e9
+
+Progress = Callable[[int, int], None]
+
+
+@dataclass
+class BagSummary:
+    """What a run did; ``stage_ms`` holds one value per frame (or result) per stage."""
+
+    input: Path
+    output: Path
+    kind: str = ""
+    cloud_topic: str = ""
+    pose_source: str = ""
+    model: str = ""
+    mode: str = ""
+    frames_in: int = 0
+    frames_out: int = 0
+    dropped_no_pose: int = 0
+    failed: int = 0
+    points: int = 0
+    moving: int = 0
+    unknown: int = 0
+    messages_copied: int = 0
+    segmenter_resets: int = 0
+    wall_s: float = 0.0
+    stage_ms: dict[str, list[float]] = field(default_factory=dict)
+    reasons: Counter[str] = field(default_factory=Counter)
+    warnings: list[str] = field(default_factory=list)
+
+    @property
+    def moving_pct(self) -> float:
+        return 100.0 * self.moving / self.points if self.points else 0.0
+
+    @property
+    def unknown_pct(self) -> float:
+        return 100.0 * self.unknown / self.points if self.points else 0.0
+
+    def add_time(self, stage: str, ms: float) -> None:
+        self.stage_ms.setdefault(stage, []).append(ms)
+
+    def count_problem(self, kind: str, exc: Exception) -> None:
+        """Count a frame that produced no output; keep its reason (numbers stripped)."""
+        if kind == "no pose":
+            self.dropped_no_pose += 1
+        else:
+            self.failed += 1
+        self.reasons[f"{kind}: {_generic(str(exc))}"] += 1
+
+
+def _generic(text: str) -> str:
+    """The message with digits collapsed, so that per-frame numbers do not split the counts."""
+    words = ["#" if any(c.isdigit() for c in w) and not w.isalpha() else w for w in text.split()]
+    return " ".join(words)
+
+
+# ---------------------------------------------------------------- topic selection
+
+
+def select_cloud_topic(reader: BagReader, topic: str | None) -> str:
+    """The PointCloud2 topic to segment: ``topic`` if given, else the only one in the bag."""
+    candidates = [t for t in reader.topics_of_type(POINTCLOUD2) if t not in MOS_TOPICS.values()]
+    if topic is not None:
+        if topic not in candidates:
+            raise BagError(f"{reader.path}: no PointCloud2 topic {topic!r}; "
+                           f"PointCloud2 topics: {_listing(candidates)}")
+        return topic
+    if len(candidates) == 1:
+        return candidates[0]
+    if not candidates:
+        raise BagError(f"{reader.path}: no sensor_msgs/msg/PointCloud2 topic in the bag "
+                       f"(topics: {_listing(list(dict.fromkeys(t.topic for t in reader.topics)))})")
+    raise BagError(f"{reader.path}: {len(candidates)} PointCloud2 topics, pick one with --topic: "
+                   f"{_listing(candidates)}")
+
+
+def select_pose_topic(reader: BagReader, topic: str | None) -> str:
+    """The odometry topic: ``topic`` if given, else the only Odometry/PoseStamped topic."""
+    candidates = [t for name in POSE_TYPES for t in reader.topics_of_type(name)]
+    if topic is not None:
+        if topic not in candidates:
+            raise BagError(f"{reader.path}: no odometry topic {topic!r} (nav_msgs/msg/Odometry or "
+                           f"geometry_msgs/msg/PoseStamped); candidates: {_listing(candidates)}")
+        return topic
+    if len(candidates) == 1:
+        return candidates[0]
+    if not candidates:
+        raise BagError(f"{reader.path}: no pose source: the bag has no nav_msgs/msg/Odometry "
+                       "topic; pass --odom-topic TOPIC or --kiss-icp")
+    raise BagError(f"{reader.path}: {len(candidates)} odometry topics, pick one with --odom-topic: "
+                   f"{_listing(candidates)}")
+
+
+def _listing(names: list[str]) -> str:
+    return ", ".join(names) if names else "none"
+
+
+# ---------------------------------------------------------------- pose sources
+
+
+class PoseSource(Protocol):
+    name: str
+
+    def pose(self, scan: Scan) -> np.ndarray:
+        """T_world_sensor of ``scan``; PoseUnavailable, PoseError or ScanError if none."""
+        ...
+
+
+def static_transforms(reader: BagReader) -> dict[str, list[tuple[str, np.ndarray]]]:
+    """Edges of the /tf_static tree in both directions: frame -> [(other, T_frame_other)]."""
+    edges: dict[str, list[tuple[str, np.ndarray]]] = {}
+    if TF_STATIC_TOPIC not in reader.topics_of_type(TF_MESSAGE):
+        return edges
+    for msg in reader.messages([TF_STATIC_TOPIC]):
+        for tf in reader.deserialize(msg.data, TF_MESSAGE).transforms:
+            t, q = tf.transform.translation, tf.transform.rotation
+            try:
+                pose = pose_from_odometry_fields((t.x, t.y, t.z), (q.x, q.y, q.z, q.w))
+            except PoseError:
+                continue
+            parent, child = _frame(tf.header.frame_id), _frame(tf.child_frame_id)
+            edges.setdefault(parent, []).append((child, pose))
+            edges.setdefault(child, []).append((parent, np.linalg.inv(pose)))
+    return edges
+
+
+def chain_transform(edges: dict[str, list[tuple[str, np.ndarray]]], target: str,
+                    source: str) -> np.ndarray | None:
+    """T_target_source through the static tree (breadth first), None when not connected."""
+    target, source = _frame(target), _frame(source)
+    found = {target: np.eye(4)}
+    queue = deque([target])
+    while queue:
+        frame = queue.popleft()
+        if frame == source:
+            return found[frame]
+        for other, t_frame_other in edges.get(frame, []):
+            if other not in found:
+                found[other] = found[frame] @ t_frame_other
+                queue.append(other)
+    return None
+
+
+def _frame(name: str) -> str:
+    return str(name).lstrip("/")
+
+
+class OdometryPoses:
+    """Poses of an odometry topic, all read up front, interpolated at each cloud stamp."""
+
+    def __init__(self, reader: BagReader, topic: str, summary: BagSummary,
+                 tolerance_s: float, max_gap_s: float) -> None:
+        self.name = f"odometry {topic}"
+        self.summary = summary
+        self._edges = static_transforms(reader)
+        self._interp = PoseInterpolator(max_age_s=_KEEP_ALL_S, max_gap_s=max_gap_s,
+                                        tolerance_s=tolerance_s, max_backwards_s=_KEEP_ALL_S)
+        self._child = ""
+        rejected = 0
+        for msg in reader.messages([topic]):
+            odom = reader.deserialize(msg.data, msg.source.msgtype)
+            try:
+                self._interp.add(*pose_from_msg(odom))
+            except PoseError:
+                rejected += 1
+                continue
+            self._child = self._child or _frame(getattr(odom, "child_frame_id", ""))
+        if rejected:
+            summary.warnings.append(f"{rejected} odometry messages on {topic} had an invalid pose "
+                                    "and were ignored")
+        if not len(self._interp):
+            raise BagError(f"{reader.path}: odometry topic {topic} has no valid pose")
+        self._extrinsic_for: str | None = None
+
+    def pose(self, scan: Scan) -> np.ndarray:
+        if self._extrinsic_for != scan.frame_id:
+            self._extrinsic_for = scan.frame_id
+            self._interp.base_to_sensor = self._extrinsic(_frame(scan.frame_id))
+        return self._interp.at(scan.stamp_ns)
+
+    def _extrinsic(self, sensor: str) -> np.ndarray | None:
+        """T_child_sensor from /tf_static when the odometry child is not the cloud frame."""
+        if not self._child or not sensor or self._child == sensor:
+            return None
+        chain = chain_transform(self._edges, self._child, sensor)
+        if chain is None:
+            self.summary.warnings.append(
+                f"odometry child frame {self._child!r} is not the cloud frame {sensor!r} and "
+                "/tf_static does not connect them: the odometry pose is used as the sensor pose")
+            return None
+        return check_pose(chain)
+
+
+class KissIcpPoses:
+    """In-process KISS-ICP, deskewed with the cloud's per-point time field when present."""
+
+    name = "kiss-icp"
+
+    def __init__(self, num_threads: int = 0) -> None:
+        self._icp = KissIcpOdometry(max_threads=num_threads)
+
+    def pose(self, scan: Scan) -> np.ndarray:
+        return self._icp.register(scan.xyz, scan.time)
+
+
+# ---------------------------------------------------------------- output clouds
+
+
+# ---------------------------------------------------------------- the job
+
+
+@dataclass
+class BagSegmentJob:
+    """Segment one PointCloud2 topic of ``input`` into a new rosbag2 ``output``."""
+
+    input: Path
+    output: Path
+    cfg: MotionBEVConfig = field(default_factory=MotionBEVConfig)
+    model_path: Path | str | None = None
+    topic: str | None = None
+    odom_topic: str | None = None
+    kiss_icp: bool = False
+    storage: str = "mcap"
+    overwrite: bool = False
+    static_includes_out_of_range: bool = True
+    pose_tolerance_s: float = 0.02
+    pose_max_gap_s: float = 0.5
+
+    def __post_init__(self) -> None:
+        self.input, self.output = Path(self.input), Path(self.output)
+        if self.kiss_icp and self.odom_topic:
+            raise BagError("choose one pose source: --odom-topic or --kiss-icp, not both")
+
+    def run(self, progress: Progress | None = None) -> BagSummary:
+        """Read, segment and write; ``progress(frames_done, frames_total)`` per cloud."""
+        start = time.perf_counter()
+        check_output_path(self.output, self.overwrite, inputs=[self.input])
+        summary = BagSummary(self.input, self.output, mode=self.cfg.motion.mode)
+        with BagReader(self.input) as reader:
+            summary.kind = reader.kind
+            summary.cloud_topic = select_cloud_topic(reader, self.topic)
+            taken = sorted({t.topic for t in reader.topics} & self._output_topics())
+            if taken:
+                raise BagError(f"{self.input}: already has {', '.join(taken)} (a segmented "
+                               "bag?); segment the original recording")
+            if warning := uncopyable_warning(reader):
+                summary.warnings.append(warning)
+            poses = self._pose_source(reader, summary)
+            summary.pose_source = poses.name
+            segmenter = Segmenter(self.cfg, self.model_path)
+            summary.model = segmenter.model_name
+            with BagWriter(self.output, self.storage, self.overwrite,
+                           custom_data=self._custom_data(summary)) as writer:
+                _Run(self, reader, writer, segmenter, poses, summary, progress).all()
+            summary.segmenter_resets = segmenter.resets
+        summary.wall_s = time.perf_counter() - start
+        return summary
+
+    def _output_topics(self) -> set[str]:
+        return set(MOS_TOPICS.values()) | ({MOS_ODOM_TOPIC} if self.kiss_icp else set())
+
+    def _pose_source(self, reader: BagReader, summary: BagSummary) -> PoseSource:
+        if self.kiss_icp:
+            return KissIcpPoses(self.cfg.model.num_threads)
+        topic = select_pose_topic(reader, self.odom_topic)
+        return OdometryPoses(reader, topic, summary, self.pose_tolerance_s, self.pose_max_gap_s)
+
+    def _custom_data(self, summary: BagSummary) -> dict[str, str]:
+        return {"motionbev.cloud_topic": summary.cloud_topic, "motionbev.model": summary.model,
+                "motionbev.mode": summary.mode, "motionbev.pose_source": summary.pose_source}
+
+
+class _Run:
+    """One pass over the bag: copy every message, segment the clouds, write the results."""
+
+    def __init__(self, job: BagSegmentJob, reader: BagReader, writer: BagWriter,
+                 segmenter: Segmenter, poses: PoseSource, summary: BagSummary,
+                 progress: Progress | None) -> None:
+        self.job, self.reader, self.writer = job, reader, writer
+        self.segmenter, self.poses, self.summary = segmenter, poses, summary
+        self.progress = progress
+        self.store = jazzy_typestore()
+        self.factory = rosbags_factory(self.store)
+        self.copies = copy_connections(reader, writer)
+        self.mos = {key: writer.connection(TopicSpec.from_typestore(topic, POINTCLOUD2,
+                                                                    self.store))
+                    for key, topic in MOS_TOPICS.items()}
+        self.odom = (writer.connection(TopicSpec.from_typestore(MOS_ODOM_TOPIC, ODOMETRY,
+                                                                self.store))
+                     if job.kiss_icp else None)
+        self.total = reader.message_count(summary.cloud_topic)
+
+    def all(self) -> None:
+        for msg in self.reader.messages():
+            out = self.copies.get(msg.source.conn_id)
+            if out is not None:
+                self.writer.write(out, msg.timestamp, msg.data)
+                self.summary.messages_copied += 1
+            if msg.source.topic == self.summary.cloud_topic:
+                self._frame(msg)
+                if self.progress is not None:
+                    self.progress(self.summary.frames_in, self.total)
+        self._write(self.segmenter.flush())
+
+    def _frame(self, msg: BagMessage) -> None:
+        summary = self.summary
+        summary.frames_in += 1
+        t0 = time.perf_counter()
+        try:
+            scan = to_scan(self.reader.deserialize(msg.data, POINTCLOUD2))
+        except (BagError, CloudFormatError, ScanError) as exc:
+            summary.count_problem("bad cloud", exc)
+            return
+        t1 = time.perf_counter()
+        try:
+            scan.pose = check_pose(self.poses.pose(scan))
+        except (PoseUnavailable, PoseError, ScanError) as exc:
+            summary.count_problem("no pose", exc)
+            return
+        t2 = time.perf_counter()
+        summary.add_time("decode", (t1 - t0) * 1e3)
+        summary.add_time("pose", (t2 - t1) * 1e3)
+        if self.odom is not None:
+            odom = odometry_msg(self.store, scan.stamp_ns, scan.pose, KISS_ODOM_FRAME,
+                                scan.frame_id)
+            self.writer.write(self.odom, scan.stamp_ns, self.store.serialize_cdr(odom, ODOMETRY))
+        self._write(self.segmenter.push(scan))
+
+    def _write(self, results: list[Result]) -> None:
+        summary = self.summary
+        for result in results:
+            t0 = time.perf_counter()
+            clouds = result_clouds(result, self.factory, self.job.static_includes_out_of_range)
+            data = {key: self.store.serialize_cdr(msg, POINTCLOUD2) for key, msg in clouds.items()}
+            t1 = time.perf_counter()
+            stamp = result.scan.stamp_ns
+            for key, raw in data.items():
+                self.writer.write(self.mos[key], stamp, raw)
+            t2 = time.perf_counter()
+            for stage, ms in result.timings_ms.items():
+                if stage != "total":
+                    summary.add_time(stage, ms)
+            summary.add_time("encode", (t1 - t0) * 1e3)
+            summary.add_time("write", (t2 - t1) * 1e3)
+            summary.frames_out += 1
+            summary.points += len(result.label)
+            summary.moving += int(np.count_nonzero(result.label == LABEL_MOVING))
+            summary.unknown += int(np.count_nonzero(result.label == LABEL_UNKNOWN))

@@ -1,0 +1,90 @@
+"""Pieces every ``motionbev`` command shares: consoles, one-line errors, progress, tables."""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
+from pathlib import Path
+from typing import Annotated
+
+import numpy as np
+import typer
+from rich.console import Console
+from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+from rich.table import Table
+from rich.text import Text
+
+from .config import MotionBEVConfig, load_preset, load_yaml
+from .errors import MotionBEVError
+
+console = Console()
+err_console = Console(stderr=True)
+
+Mode = Annotated[str, typer.Option(help="delayed (8 channels, 0.7 s lag) or no_delay (D0 only)")]
+Preset = Annotated[str, typer.Option(help="sensor preset: hdl64 vlp16 vlp32 os1-128 livox-avia")]
+ConfigOpt = Annotated[Path | None, typer.Option("--config", help="config YAML (instead of "
+                                                "--preset)")]
+ModelOpt = Annotated[Path | None, typer.Option(help="TorchScript model file (default: the "
+                                               "bundled one for the mode)")]
+
+
+@contextmanager
+def one_line_errors() -> Iterator[None]:
+    """Typed errors become one red line on stderr and exit code 2."""
+    try:
+        yield
+    except MotionBEVError as exc:
+        err_console.print(Text("error: ", style="red") + Text(str(exc)), soft_wrap=True)
+        raise typer.Exit(2) from None
+
+
+@contextmanager
+def progress(label: str) -> Iterator[Callable[[int, int], None]]:
+    """A progress callback ``(done, total)``; the bar appears with the first call."""
+    bar = Progress(TextColumn("[bold]{task.description}"), BarColumn(), MofNCompleteColumn(),
+                   TimeElapsedColumn(), console=console)
+    task = bar.add_task(label, total=None)
+
+    def update(done: int, total: int) -> None:
+        if not bar.live.is_started:
+            bar.start()
+        bar.update(task, completed=done, total=total)
+
+    try:
+        yield update
+    finally:
+        if bar.live.is_started:
+            bar.stop()
+
+
+def runtime_config(preset: str, mode: str, config: Path | None = None,
+                   model: Path | None = None, **motion: object) -> MotionBEVConfig:
+    """The runtime config from a preset or YAML file plus CLI overrides."""
+    cfg = load_yaml(config) if config else load_preset(preset)
+    overrides: dict[str, dict[str, object]] = {"motion": {"mode": mode, **motion}}
+    if model is not None:
+        overrides["model"] = {"path": str(model)}
+    return cfg.with_overrides(**overrides)
+
+
+def stage_table(title: str, stage_ms: dict[str, list[float]]) -> Table:
+    """Mean / median / p90 milliseconds per stage."""
+    table = Table(title=title)
+    for col in ("stage", "mean", "median", "p90", "frames"):
+        table.add_column(col, justify="left" if col == "stage" else "right")
+    for stage, values in stage_ms.items():
+        arr = np.asarray(values, dtype=float)
+        if len(arr):
+            table.add_row(stage, f"{arr.mean():.1f}", f"{np.median(arr):.1f}",
+                          f"{np.percentile(arr, 90):.1f}", str(len(arr)))
+    return table
+
+
+def rows_table(title: str, rows: list[list[object]]) -> Table:
+    """A table whose first row is the header."""
+    table = Table(title=title)
+    for col in rows[0]:
+        table.add_column(str(col))
+    for row in rows[1:]:
+        table.add_row(*[str(v) for v in row])
+    return table

@@ -1,0 +1,205 @@
+"""Model files: TorchScript with the model's configuration embedded.
+
+A model file is ``torch.jit.script`` of the (BatchNorm-folded, eval-mode) network, saved with
+``_extra_files={"motionbev.json": ...}``::
+
+    {"format": 1, "arch": ArchConfig dict, "config": MotionBEVConfig dict, "provenance": {...}}
+
+It runs with only torch installed: ``torch.jit.load(path)(feat, motion, index, batch, 1)``.
+Loading checks the embedded config against the runtime config (``check_compatible``).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import torch
+from torch import nn
+
+from .. import __version__
+from ..config import MotionBEVConfig, from_dict
+from ..errors import ConfigError, ModelConfigError
+from .arch import ArchConfig
+from .checkpoint import REFERENCE_COMMIT, network_from_checkpoint
+from .fold import fold_batchnorm
+
+FORMAT = 1
+EXTRA_FILE = "motionbev.json"
+FLOAT_TOL = 1e-6
+
+
+@dataclass
+class LoadedModel:
+    module: torch.jit.ScriptModule
+    arch: ArchConfig
+    cfg: MotionBEVConfig        # the configuration the model was trained with
+    provenance: dict[str, Any]
+    path: Path
+    device: str
+
+
+def config_for_arch(arch: ArchConfig, base: MotionBEVConfig) -> MotionBEVConfig:
+    """``base`` with the grid sizes and ``circular`` the architecture fixes."""
+    rho, phi, z = arch.grid_size
+    cfg = base.with_overrides(grid={"rho_bins": rho, "phi_bins": phi, "z_bins": z,
+                                    "circular": arch.circular})
+    if cfg.motion.channels != arch.motion_channels:
+        raise ModelConfigError(
+            f"architecture {arch.name!r} takes {arch.motion_channels} motion channel(s) but "
+            f"motion.mode={cfg.motion.mode!r} with n_last={cfg.motion.n_last}, "
+            f"n_prev={cfg.motion.n_prev} gives {cfg.motion.channels}")
+    return cfg
+
+
+def _check_consistent(arch: ArchConfig, cfg: MotionBEVConfig, what: str) -> None:
+    problems = []
+    if cfg.grid.size != arch.grid_size:
+        problems.append(f"grid size {cfg.grid.size} != arch.grid_size {arch.grid_size}")
+    if cfg.grid.circular != arch.circular:
+        problems.append(f"grid.circular={cfg.grid.circular} != arch.circular={arch.circular}")
+    if cfg.motion.channels != arch.motion_channels:
+        problems.append(f"motion channels {cfg.motion.channels} != "
+                        f"arch.motion_channels {arch.motion_channels}")
+    if problems:
+        raise ModelConfigError(f"{what}: config and architecture disagree: " + "; ".join(problems))
+
+
+def export_model(net: nn.Module, arch: ArchConfig, cfg: MotionBEVConfig, path: str | Path,
+                 provenance: dict[str, Any], fold_bn: bool = True) -> Path:
+    """Script ``net`` (an eval-mode copy, BatchNorms folded unless ``fold_bn`` is False) and
+    save it with its config to ``path``; returns the path."""
+    path = Path(path)
+    _check_consistent(arch, cfg, f"cannot export {path}")
+    try:
+        meta = json.dumps({"format": FORMAT, "arch": arch.to_dict(), "config": cfg.to_dict(),
+                           "provenance": provenance}, indent=1, sort_keys=True)
+    except (TypeError, ValueError) as exc:
+        raise ModelConfigError(f"cannot export {path}: provenance is not JSON-serialisable "
+                               f"({exc})") from None
+    model = fold_batchnorm(net) if fold_bn else net
+    scripted = torch.jit.script(model.eval())
+    path.parent.mkdir(parents=True, exist_ok=True)
+    scripted.save(str(path), _extra_files={EXTRA_FILE: meta})
+    return path
+
+
+def resolve_device(device: str) -> str:
+    if device == "auto":
+        return "cuda" if torch.cuda.is_available() else "cpu"
+    if device == "cuda" and not torch.cuda.is_available():
+        raise ModelConfigError("model.device='cuda' but CUDA is not available "
+                               "(use 'cpu' or 'auto')")
+    if device not in ("cpu", "cuda"):
+        raise ModelConfigError(f"model.device must be 'cpu', 'cuda' or 'auto', got {device!r}")
+    return device
+
+
+def _first_line(exc: BaseException) -> str:
+    text = str(exc).strip()
+    return text.splitlines()[0] if text else type(exc).__name__
+
+
+def _load(path: Path, device: str) -> tuple[torch.jit.ScriptModule, dict[str, Any]]:
+    if not path.is_file():
+        raise ModelConfigError(f"model file {path} not found")
+    extra = {EXTRA_FILE: ""}
+    try:
+        module = torch.jit.load(str(path), map_location=device, _extra_files=extra)
+    except Exception as exc:  # torch raises RuntimeError / ValueError / pickle errors
+        raise ModelConfigError(f"model file {path} is not a readable TorchScript model: "
+                               f"{_first_line(exc)}") from None
+    raw = extra[EXTRA_FILE]
+    if not raw:
+        raise ModelConfigError(f"model file {path} has no embedded {EXTRA_FILE} "
+                               "(not a motionbev model file)")
+    try:
+        meta = json.loads(raw)
+    except ValueError as exc:
+        raise ModelConfigError(f"model file {path}: embedded {EXTRA_FILE} is not valid JSON "
+                               f"({exc})") from None
+    if not isinstance(meta, dict) or meta.get("format") != FORMAT:
+        found = meta.get("format") if isinstance(meta, dict) else None
+        raise ModelConfigError(f"model file {path}: unsupported format {found!r} "
+                               f"(this version reads format {FORMAT})")
+    return module, meta
+
+
+def load_model(path: str | Path, runtime: MotionBEVConfig | None = None,
+               device: str = "cpu") -> LoadedModel:
+    """Load a model file onto ``device`` ('cpu' | 'cuda' | 'auto'); when ``runtime`` is given,
+    check it against the model's config (ModelConfigError naming every mismatch)."""
+    path = Path(path)
+    dev = resolve_device(device)
+    module, meta = _load(path, dev)
+    try:
+        arch = ArchConfig.from_dict(meta["arch"])
+        cfg = from_dict(meta["config"])
+    except (KeyError, ConfigError) as exc:
+        raise ModelConfigError(f"model file {path}: bad embedded config ({exc})") from None
+    _check_consistent(arch, cfg, f"model file {path}")
+    if runtime is not None:
+        check_compatible(cfg, arch, runtime, source=f"model file {path.name}")
+    module.eval()
+    return LoadedModel(module, arch, cfg, dict(meta.get("provenance", {})), path, dev)
+
+
+def _same(a: Any, b: Any) -> bool:
+    if isinstance(a, float) or isinstance(b, float):
+        return math.isclose(float(a), float(b), rel_tol=0.0, abs_tol=FLOAT_TOL)
+    return a == b
+
+
+MOTION_FIELDS = ("mode", "n_last", "n_prev", "feature_grid", "min_height", "max_height",
+                 "ratio", "occlusion")
+
+
+def check_compatible(model_cfg: MotionBEVConfig, arch: ArchConfig, runtime: MotionBEVConfig,
+                     source: str = "the model") -> None:
+    """Raise ModelConfigError naming every field where ``runtime`` cannot run this model.
+
+    Grid bounds, ``circular``, the motion window, thresholds and motion-image geometry must equal
+    the model's; grid sizes and ``mask_out_of_grid`` follow the model and are not compared.
+    """
+    pairs: list[tuple[str, Any, Any]] = []
+    for key, value in model_cfg.grid.bounds.items():
+        pairs.append((f"grid.{key}", value, runtime.grid.bounds[key]))
+    pairs.append(("grid.circular", model_cfg.grid.circular, runtime.grid.circular))
+    for key in MOTION_FIELDS:
+        pairs.append((f"motion.{key}", getattr(model_cfg.motion, key),
+                      getattr(runtime.motion, key)))
+    for key, value in model_cfg.motion.image.model_dump().items():
+        pairs.append((f"motion.image.{key}", value, getattr(runtime.motion.image, key)))
+    pairs.append(("motion channels", arch.motion_channels, runtime.motion.channels))
+    bad = [f"{name}={mine!r} but the runtime config has {theirs!r}"
+           for name, mine, theirs in pairs if not _same(mine, theirs)]
+    if bad:
+        raise ModelConfigError(f"{source} was trained for " + "; for ".join(bad))
+
+
+def sha256_of(path: Path) -> str:
+    digest = hashlib.sha256()
+    with path.open("rb") as fh:
+        for block in iter(lambda: fh.read(1 << 20), b""):
+            digest.update(block)
+    return digest.hexdigest()
+
+
+def import_checkpoint_to_model(authors_pt: str | Path, out_path: str | Path,
+                               cfg: MotionBEVConfig) -> Path:
+    """Import the authors' state_dict (SemanticKITTI model) and write our model file."""
+    authors_pt = Path(authors_pt)
+    net, arch = network_from_checkpoint(authors_pt)
+    model_cfg = config_for_arch(arch, cfg)
+    provenance = {
+        "source": "authors' checkpoint (xieKKKi/MotionBEV)",
+        "checkpoint": authors_pt.name,
+        "checkpoint_sha256": sha256_of(authors_pt),
+        "reference_commit": REFERENCE_COMMIT,
+        "converter": f"motionbev_core {__version__} import_checkpoint_to_model",
+    }
+    return export_model(net, arch, model_cfg, out_path, provenance)

@@ -1,0 +1,454 @@
+"""sensor_msgs/PointCloud2 <-> numpy, duck-typed: works for rclpy and rosbags messages alike.
+
+Decoding builds a structured dtype from ``fields`` (explicit offsets, ``itemsize=point_step``)
+and views ``data`` through it without copying (a copy only when rows are padded). Encoding
+keeps every input field at its input offset and appends new fields after the input
+``point_step``; message construction is delegated to a :class:`CloudFactory` so the same code
+serves rclpy (``motionbev_ros.cloud_factory``) and rosbags (:func:`rosbags_factory`).
+
+Validity: a point is valid iff x, y and z are finite and not exactly (0, 0, 0). Drivers
+(ouster-ros among them) write (0, 0, 0) for "no return", so such points are treated like NaN:
+:func:`to_scan` turns them into NaN rows, and every downstream per-point array shares that mask.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any, Protocol
+
+import numpy as np
+
+from .errors import CloudFormatError, ScanError
+from .scan import LABEL_MOVING, LABEL_STATIC, LABEL_UNKNOWN, Result, Scan
+
+# PointField datatype -> numpy type code (byte order added per cloud).
+DATATYPES: dict[int, str] = {1: "i1", 2: "u1", 3: "i2", 4: "u2", 5: "i4", 6: "u4", 7: "f4", 8: "f8"}
+DATATYPE_NAMES: dict[int, str] = {
+    1: "INT8", 2: "UINT8", 3: "INT16", 4: "UINT16",
+    5: "INT32", 6: "UINT32", 7: "FLOAT32", 8: "FLOAT64",
+}
+_DATATYPE_OF_CODE = {code: datatype for datatype, code in DATATYPES.items()}
+
+INTENSITY_FIELDS = ("intensity", "reflectivity", "i")
+TIME_FIELDS = ("t", "time", "timestamp", "time_stamp", "offset_time")
+# A float time field whose span over one scan exceeds this many units is taken as nanoseconds.
+FLOAT_TIME_MAX_SECONDS_SPAN = 10.0
+
+
+@dataclass(frozen=True)
+class FieldSpec:
+    """One sensor_msgs/PointField."""
+
+    name: str
+    offset: int
+    datatype: int
+    count: int = 1
+
+
+@dataclass
+class DecodedCloud:
+    """A decoded PointCloud2, flattened row-major to N = height * width points."""
+
+    records: np.ndarray           # structured [N], every input field in input order (read-only)
+    xyz: np.ndarray               # float32 [N, 3], raw values (invalid rows included)
+    intensity: np.ndarray | None  # float32 [N]
+    time: np.ndarray | None       # float64 [N], seconds since the earliest point of the scan
+    valid: np.ndarray             # bool [N]: finite x, y, z and not exactly (0, 0, 0)
+    height: int
+    width: int
+
+    def __len__(self) -> int:
+        return len(self.records)
+
+
+class CloudFactory(Protocol):
+    """Builds a PointCloud2 message of one library from plain values (all keyword arguments).
+
+    ``header`` is the input header (duck-typed: ``stamp`` and ``frame_id``; the factory makes its
+    own copy in its library's types). ``data`` is a contiguous uint8 array of ``row_step * height``
+    bytes.
+    """
+
+    def __call__(
+        self, *, header: Any, height: int, width: int, fields: list[FieldSpec],
+        is_bigendian: bool, point_step: int, row_step: int, data: np.ndarray, is_dense: bool,
+    ) -> Any: ...
+
+
+def stamp_to_ns(stamp: Any) -> int:
+    """Nanoseconds of a ROS time: ROS 2 / rosbags ``sec``+``nanosec``, ROS 1 ``secs``+``nsecs``."""
+    for sec_name, nsec_name in (("sec", "nanosec"), ("sec", "nsec"), ("secs", "nsecs")):
+        if hasattr(stamp, sec_name) and hasattr(stamp, nsec_name):
+            return int(getattr(stamp, sec_name)) * 1_000_000_000 + int(getattr(stamp, nsec_name))
+    raise CloudFormatError(f"stamp {stamp!r} has neither sec/nanosec nor secs/nsecs")
+
+
+def split_stamp(stamp_ns: int) -> tuple[int, int]:
+    """(sec, nanosec) of a nanosecond stamp, nanosec in [0, 1e9)."""
+    return divmod(int(stamp_ns), 1_000_000_000)
+
+
+def field_specs(msg: Any) -> list[FieldSpec]:
+    """The message's fields as :class:`FieldSpec`, checked for unknown types and duplicates."""
+    specs: list[FieldSpec] = []
+    seen: set[str] = set()
+    for f in _attr(msg, "fields"):
+        spec = FieldSpec(str(f.name), int(f.offset), int(f.datatype), int(f.count))
+        if not spec.name:
+            raise CloudFormatError("PointCloud2 has a field with an empty name")
+        if spec.name in seen:
+            raise CloudFormatError(f"PointCloud2 has duplicate field name '{spec.name}'")
+        if spec.datatype not in DATATYPES:
+            raise CloudFormatError(
+                f"field '{spec.name}' has unknown datatype {spec.datatype} (expected 1..8)"
+            )
+        if spec.count < 1:
+            raise CloudFormatError(f"field '{spec.name}' has count {spec.count} (expected >= 1)")
+        seen.add(spec.name)
+        specs.append(spec)
+    return specs
+
+
+def cloud_dtype(fields: list[FieldSpec], point_step: int, is_bigendian: bool) -> np.dtype:
+    """Structured dtype with explicit offsets and ``itemsize=point_step`` (padding allowed)."""
+    if point_step <= 0:
+        raise CloudFormatError(f"point_step is {point_step} (must be > 0)")
+    order = ">" if is_bigendian else "<"
+    formats = []
+    for f in fields:
+        base = np.dtype(order + DATATYPES[f.datatype])
+        if f.offset + base.itemsize * f.count > point_step:
+            raise CloudFormatError(
+                f"field '{f.name}' (offset {f.offset}, {base.itemsize} bytes x {f.count}) "
+                f"does not fit in point_step {point_step}"
+            )
+        formats.append(base if f.count == 1 else (base, (f.count,)))
+    return np.dtype({
+        "names": [f.name for f in fields],
+        "formats": formats,
+        "offsets": [f.offset for f in fields],
+        "itemsize": point_step,
+    })
+
+
+def decode(msg: Any) -> DecodedCloud:
+    """Decode a PointCloud2 (rclpy or rosbags) into a zero-copy record view plus xyz/valid."""
+    height, width = int(_attr(msg, "height")), int(_attr(msg, "width"))
+    point_step, row_step = int(_attr(msg, "point_step")), int(_attr(msg, "row_step"))
+    fields = field_specs(msg)
+    by_name = {f.name: f for f in fields}
+    dtype = cloud_dtype(fields, point_step, bool(_attr(msg, "is_bigendian")))
+    for axis in "xyz":
+        spec = by_name.get(axis)
+        if spec is None:
+            raise CloudFormatError(
+                f"PointCloud2 has no '{axis}' field (fields: {', '.join(by_name) or 'none'})"
+            )
+        if spec.datatype not in (7, 8) or spec.count != 1:
+            raise CloudFormatError(
+                f"field '{axis}' is {DATATYPE_NAMES[spec.datatype]} x {spec.count}; "
+                "x, y, z must be FLOAT32 or FLOAT64 with count 1"
+            )
+    if height < 0 or width < 0:
+        raise CloudFormatError(f"height {height} and width {width} must be >= 0")
+    if row_step < width * point_step:
+        raise CloudFormatError(
+            f"row_step {row_step} < width * point_step = {width} * {point_step}"
+        )
+    buf = _as_bytes(_attr(msg, "data"))
+    if len(buf) != row_step * height:
+        raise CloudFormatError(
+            f"data has {len(buf)} bytes, expected row_step * height = {row_step} * {height}"
+        )
+    records = _record_view(buf, dtype, height, width, row_step)
+    xyz = xyz_of(records)
+    return DecodedCloud(
+        records=records,
+        xyz=xyz,
+        intensity=_intensity_of(records, fields),
+        time=_time_of(records, fields),
+        valid=valid_xyz(xyz),
+        height=height,
+        width=width,
+    )
+
+
+def to_scan(msg: Any, stamp_ns: int | None = None) -> Scan:
+    """Decode ``msg`` into a :class:`Scan`; invalid points become NaN rows (a copy)."""
+    cloud = decode(msg)
+    xyz = cloud.xyz  # already a fresh array
+    xyz[~cloud.valid] = np.nan
+    header = _attr(msg, "header")
+    return Scan(
+        xyz=xyz,
+        stamp_ns=stamp_to_ns(header.stamp) if stamp_ns is None else stamp_ns,
+        frame_id=str(header.frame_id),
+        intensity=cloud.intensity,
+        fields=cloud.records,
+        header=header,
+        time=cloud.time,
+    )
+
+
+def xyz_of(records: np.ndarray) -> np.ndarray:
+    """Contiguous float32 [N, 3] copy of the records' x, y, z (any float type, any byte order)."""
+    xyz = np.empty((len(records), 3), dtype=np.float32)
+    for i, axis in enumerate("xyz"):
+        xyz[:, i] = records[axis]
+    return xyz
+
+
+def valid_xyz(xyz: np.ndarray) -> np.ndarray:
+    """The one validity mask: finite x, y, z and not exactly (0, 0, 0) (a driver's 'no return')."""
+    return np.isfinite(xyz).all(axis=1) & (xyz != 0).any(axis=1)
+
+
+def encode(
+    records: np.ndarray,
+    extra: dict[str, np.ndarray],
+    header: Any,
+    msg_factory: CloudFactory,
+) -> Any:
+    """Build an unorganised little-endian PointCloud2 from ``records`` plus ``extra`` fields.
+
+    Every input field keeps its input offset (padding bytes are copied too); each extra field
+    is appended after the input point_step at the next offset aligned to its element size
+    (e.g. ``label`` uint8 at point_step, ``moving_prob`` float32 at the next multiple of 4), and
+    the output point_step is rounded up to the largest extra alignment. ``is_dense`` is True iff
+    every x, y, z is finite. ``extra`` arrays have shape [N] or [N, count].
+    """
+    records = np.asarray(records)
+    if records.dtype.names is None or records.ndim != 1:
+        raise CloudFormatError(f"records must be a 1-D structured array, got {records.dtype}")
+    n = len(records)
+    out_fields = _specs_of_dtype(records.dtype)
+    end, align = records.dtype.itemsize, 1
+    arrays = {}
+    for name, values in extra.items():
+        arr = np.asarray(values)
+        if name in records.dtype.names:
+            raise CloudFormatError(f"extra field '{name}' already exists in the input cloud")
+        if arr.ndim not in (1, 2) or len(arr) != n:
+            raise CloudFormatError(
+                f"extra field '{name}' has shape {arr.shape}, expected [{n}] or [{n}, count]"
+            )
+        datatype = _datatype_of(arr.dtype, name)
+        size = arr.dtype.itemsize
+        offset = -(-end // size) * size
+        count = 1 if arr.ndim == 1 else arr.shape[1]
+        out_fields.append(FieldSpec(name, offset, datatype, count))
+        end, align = offset + size * count, max(align, size)
+        arrays[name] = arr
+    point_step = -(-end // align) * align
+    out = np.zeros(n, dtype=cloud_dtype(out_fields, point_step, is_bigendian=False))
+    _copy_records(records, out)
+    for name, arr in arrays.items():
+        out[name] = arr
+    return msg_factory(
+        header=header,
+        height=1,
+        width=n,
+        fields=out_fields,
+        is_bigendian=False,
+        point_step=point_step,
+        row_step=point_step * n,
+        data=out.view(np.uint8).reshape(-1) if n else np.zeros(0, dtype=np.uint8),
+        is_dense=bool(np.isfinite(xyz_of(out)).all()),
+    )
+
+
+def split_records(
+    records: np.ndarray,
+    label: np.ndarray,
+    static_includes_out_of_range: bool = True,
+    valid: np.ndarray | None = None,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Indices (input order) of the moving and the static output clouds.
+
+    moving = valid points labelled 1; static = valid points labelled 0, plus (when the flag is
+    set) valid points labelled 255 (outside the grid). Invalid points (:func:`valid_xyz`, computed
+    from ``records`` unless given) are in neither; the two sets are disjoint.
+    """
+    label = np.asarray(label)
+    if label.shape != (len(records),):
+        raise CloudFormatError(f"label has shape {label.shape}, expected [{len(records)}]")
+    bad = ~np.isin(label, (LABEL_STATIC, LABEL_MOVING, LABEL_UNKNOWN))
+    if bad.any():
+        raise CloudFormatError(f"label has values outside {{0, 1, 255}}: {np.unique(label[bad])}")
+    if valid is None:
+        valid = valid_xyz(xyz_of(records))
+    static = label == LABEL_STATIC
+    if static_includes_out_of_range:
+        static |= label == LABEL_UNKNOWN
+    return np.flatnonzero(valid & (label == LABEL_MOVING)), np.flatnonzero(valid & static)
+
+
+def rosbags_factory(typestore: Any) -> CloudFactory:
+    """A :class:`CloudFactory` building PointCloud2 dataclasses of a rosbags typestore.
+
+    Works for ROS 2 and ROS 1 stores (the ROS 1 header's ``seq`` is copied when present).
+    """
+    types = typestore.types
+    cloud_cls = types["sensor_msgs/msg/PointCloud2"]
+    field_cls = types["sensor_msgs/msg/PointField"]
+    header_cls = types["std_msgs/msg/Header"]
+    time_cls = types["builtin_interfaces/msg/Time"]
+    has_seq = "seq" in header_cls.__dataclass_fields__
+
+    def make(*, header: Any, height: int, width: int, fields: list[FieldSpec],
+             is_bigendian: bool, point_step: int, row_step: int, data: np.ndarray,
+             is_dense: bool) -> Any:
+        sec, nanosec = split_stamp(stamp_to_ns(header.stamp))
+        head = {"stamp": time_cls(sec=sec, nanosec=nanosec), "frame_id": str(header.frame_id)}
+        if has_seq:
+            head["seq"] = int(getattr(header, "seq", 0))
+        return cloud_cls(
+            header=header_cls(**head),
+            height=height,
+            width=width,
+            fields=[field_cls(name=f.name, offset=f.offset, datatype=f.datatype, count=f.count)
+                    for f in fields],
+            is_bigendian=is_bigendian,
+            point_step=point_step,
+            row_step=row_step,
+            data=data,
+            is_dense=is_dense,
+        )
+
+    return make
+
+
+def _attr(msg: Any, name: str) -> Any:
+    try:
+        return getattr(msg, name)
+    except AttributeError:
+        raise CloudFormatError(f"not a PointCloud2: message has no '{name}'") from None
+
+
+def _as_bytes(data: Any) -> np.ndarray:
+    """uint8 view of a bytes-like ``data`` (array.array, bytes, numpy); a copy for a list."""
+    try:
+        buf = np.frombuffer(data, dtype=np.uint8)
+    except (TypeError, ValueError):
+        buf = np.ascontiguousarray(data, dtype=np.uint8).reshape(-1)
+    buf = buf.view()
+    buf.flags.writeable = False  # never write into the message
+    return buf
+
+
+def _record_view(
+    buf: np.ndarray, dtype: np.dtype, height: int, width: int, row_step: int
+) -> np.ndarray:
+    if height * width == 0:
+        records = np.zeros(0, dtype=dtype)
+    else:
+        grid = np.ndarray(
+            shape=(height, width), dtype=dtype, buffer=buf, strides=(row_step, dtype.itemsize)
+        )
+        records = grid.reshape(-1)  # a view unless rows are padded
+    records.flags.writeable = False
+    return records
+
+
+def _scalar_field(records: np.ndarray, fields: list[FieldSpec], names: tuple[str, ...]):
+    by_name = {f.name: f for f in fields}
+    for name in names:
+        if name in by_name and by_name[name].count == 1:
+            return by_name[name], records[name]
+    return None, None
+
+
+def _intensity_of(records: np.ndarray, fields: list[FieldSpec]) -> np.ndarray | None:
+    _, values = _scalar_field(records, fields, INTENSITY_FIELDS)
+    return None if values is None else values.astype(np.float32)
+
+
+def _time_of(records: np.ndarray, fields: list[FieldSpec]) -> np.ndarray | None:
+    """Per-point seconds since the earliest point, from the first time field found.
+
+    Heuristics: an integer field counts nanoseconds (Ouster ``t``, Livox ``offset_time``,
+    Nebula ``time_stamp``). A float field counts seconds (Velodyne ``time``, Hesai
+    ``timestamp``), unless its span over the scan exceeds ``FLOAT_TIME_MAX_SECONDS_SPAN``, which
+    no sweep lasts: then it counts nanoseconds (livox_ros_driver2 absolute float64 ``timestamp``).
+    Offsets are taken relative to the minimum finite value, so relative, negative (relative to
+    the scan end) and absolute encodings all give [0, sweep duration].
+    """
+    spec, values = _scalar_field(records, fields, TIME_FIELDS)
+    if spec is None or len(values) == 0:
+        return None
+    if spec.datatype < 7:
+        ints = values.astype(np.int64)
+        return (ints - ints.min()).astype(np.float64) * 1e-9
+    seconds = values.astype(np.float64)
+    finite = np.isfinite(seconds)
+    if not finite.any():
+        return seconds
+    seconds -= seconds[finite].min()
+    if seconds[finite].max() > FLOAT_TIME_MAX_SECONDS_SPAN:
+        seconds *= 1e-9
+    return seconds
+
+
+def _datatype_of(dtype: np.dtype, name: str) -> int:
+    datatype = _DATATYPE_OF_CODE.get(dtype.kind + str(dtype.itemsize))
+    if datatype is None:
+        raise CloudFormatError(
+            f"field '{name}' has dtype {dtype}, which PointCloud2 cannot carry "
+            "(int8/16/32, uint8/16/32, float32/64)"
+        )
+    return datatype
+
+
+def _specs_of_dtype(dtype: np.dtype) -> list[FieldSpec]:
+    specs = []
+    for name in dtype.names:
+        fdt, offset = dtype.fields[name][:2]
+        if fdt.base.names is not None or len(fdt.shape) > 1:
+            raise CloudFormatError(f"field '{name}' has nested dtype {fdt}")
+        count = fdt.shape[0] if fdt.shape else 1
+        specs.append(FieldSpec(name, offset, _datatype_of(fdt.base, name), count))
+    return specs
+
+
+def _copy_records(records: np.ndarray, out: np.ndarray) -> None:
+    """Copy every input field into ``out`` (bytes as-is when already little-endian)."""
+    if len(records) == 0:
+        return
+    if records.dtype.newbyteorder("<") == records.dtype:
+        step = records.dtype.itemsize
+        raw = np.ascontiguousarray(records).view(np.uint8).reshape(len(records), step)
+        out.view(np.uint8).reshape(len(out), out.dtype.itemsize)[:, :step] = raw
+    else:
+        for name in records.dtype.names:
+            out[name] = records[name]
+
+
+def take_records(records: np.ndarray, idx: np.ndarray) -> np.ndarray:
+    """``records[idx]`` with the padding bytes too (numpy's own fancy indexing of a structured
+    array with gaps leaves them uninitialised, which would leak into the output cloud)."""
+    rows = np.ascontiguousarray(records).view(np.uint8).reshape(len(records), records.itemsize)
+    return rows[idx].reshape(-1).view(records.dtype)
+
+
+OUTPUT_CLOUDS = ("labeled", "moving", "static")
+
+
+def result_clouds(result: Result, factory: CloudFactory, static_includes_out_of_range: bool = True,
+                  which: tuple[str, ...] = OUTPUT_CLOUDS) -> dict[str, Any]:
+    """The output clouds of a result (labeled: every point + label + moving_prob; moving;
+    static), each with the header of the scan it labels."""
+    scan = result.scan
+    if scan.fields is None:
+        raise ScanError("result scan carries no input records (Scan.fields) to encode")
+    clouds: dict[str, Any] = {}
+    if "labeled" in which:
+        clouds["labeled"] = encode(scan.fields, {"label": result.label,
+                                                 "moving_prob": result.moving_prob},
+                                   scan.header, factory)
+    if "moving" in which or "static" in which:
+        moving, static = split_records(scan.fields, result.label, static_includes_out_of_range,
+                                       valid=scan.finite)
+        for name, idx in (("moving", moving), ("static", static)):
+            if name in which:
+                clouds[name] = encode(take_records(scan.fields, idx), {}, scan.header, factory)
+    return clouds

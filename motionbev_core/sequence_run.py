@@ -1,0 +1,43 @@
+"""Run a segmenter over a SemanticKITTI sequence: predictions in the benchmark layout, IoU."""
+
+from __future__ import annotations
+
+from collections import deque
+from collections.abc import Callable
+from pathlib import Path
+
+import numpy as np
+
+from .datasets.semantickitti import KittiSequence, write_predictions
+from .evaluate import MosConfusion
+from .scan import Result
+from .segmenter import Segmenter
+
+
+def segment_sequence(seq: KittiSequence, segmenter: Segmenter, pred_root: Path | None = None,
+                     confusion: MosConfusion | None = None,
+                     on_frame: Callable[[int, int], None] | None = None) -> dict[str, list[float]]:
+    """Push every frame, flush, write/score each result; return ms per stage per frame.
+
+    Results come back in input order, so a FIFO pairs each with its frame's name and labels.
+    """
+    stage_ms: dict[str, list[float]] = {}
+    pending: deque[tuple[str, np.ndarray | None]] = deque()
+
+    def consume(results: list[Result]) -> None:
+        for result in results:
+            name, labels = pending.popleft()
+            if pred_root is not None:
+                write_predictions(pred_root, seq.name, name, result.label)
+            if confusion is not None and labels is not None:
+                confusion.add(labels, result.label, result.scan.xyz, where=f"{seq.name}/{name}")
+            for stage, ms in result.timings_ms.items():
+                stage_ms.setdefault(stage, []).append(ms)
+
+    for frame in seq:
+        pending.append((frame.name, frame.labels))
+        consume(segmenter.push(frame.to_scan()))
+        if on_frame is not None:
+            on_frame(frame.index + 1, len(seq))
+    consume(segmenter.flush())
+    return stage_ms

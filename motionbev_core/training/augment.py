@@ -1,0 +1,48 @@
+"""Scan augmentation: rotation about z, flips, translation, scale, applied to xyz only.
+
+Rows are never reordered or dropped, so a point's label and motion channels (computed on the
+original sequence) stay in its row. The grid projection runs after this.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .config import AugmentConfig
+
+
+@dataclass(frozen=True)
+class RigidAugment:
+    """x' = scale * R_z(theta) @ flip(x) + shift; flip_x negates x, flip_y negates y."""
+
+    theta: float = 0.0
+    flip_x: bool = False
+    flip_y: bool = False
+    shift: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    scale: float = 1.0
+
+    def matrix(self) -> np.ndarray:
+        """float64 [3, 3] linear part."""
+        c, s = np.cos(self.theta), np.sin(self.theta)
+        rot = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+        flip = np.diag([-1.0 if self.flip_x else 1.0, -1.0 if self.flip_y else 1.0, 1.0])
+        return self.scale * rot @ flip
+
+    def apply(self, xyz: np.ndarray) -> np.ndarray:
+        """Transformed float32 [M, 3] copy of ``xyz`` (same row order)."""
+        out = xyz.astype(np.float64) @ self.matrix().T + np.asarray(self.shift)
+        return out.astype(np.float32)
+
+
+def sample_augment(cfg: AugmentConfig, rng: np.random.Generator) -> RigidAugment:
+    """Draw one augmentation; the identity when augmentation is disabled."""
+    if not cfg.enabled:
+        return RigidAugment()
+    theta = rng.uniform(-np.pi, np.pi) if cfg.rotate else 0.0
+    flip_x = bool(cfg.flip_x and rng.random() < 0.5)
+    flip_y = bool(cfg.flip_y and rng.random() < 0.5)
+    shift = tuple(float(v) for v in rng.normal(0.0, 1.0, 3) * np.asarray(cfg.translate_std_m))
+    scale = float(rng.uniform(*cfg.scale_range)) if cfg.scale_range is not None else 1.0
+    return RigidAugment(theta, flip_x, flip_y, shift, scale)

@@ -1,0 +1,165 @@
+"""Training configuration (YAML): data, the runtime config trained for, arch, optimiser, loss.
+
+Relative paths in the YAML are resolved against the YAML file's folder. ``data.root`` (if
+given) is the folder the ``train`` / ``val`` entries are relative to, so a SemanticKITTI split
+reads ``root: /data/kitti/sequences`` with ``train: ["00", "01", ...]``.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any, Literal
+
+import yaml
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+
+from ..config import MotionBEVConfig, from_dict, load_preset
+from ..errors import ConfigError
+from ..model.arch import ArchConfig, get_preset
+
+
+class _Strict(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True, validate_default=True)
+
+
+class DataConfig(_Strict):
+    """Labelled SemanticKITTI-layout sequence folders; ``cache_dir`` keeps computed features."""
+
+    root: Path | None = None
+    train: list[Path] = Field(min_length=1)
+    val: list[Path] = []
+    cache_dir: Path | None = None
+    num_workers: int = Field(0, ge=0)
+
+    def resolve(self, base: Path) -> DataConfig:
+        """Absolute paths: ``root`` and ``cache_dir`` from ``base``, sequences from ``root``."""
+        root = (base / self.root).resolve() if self.root is not None else base
+        cache = (base / self.cache_dir).resolve() if self.cache_dir is not None else None
+        return self.model_copy(update={
+            "root": root, "cache_dir": cache, "train": [(root / p).resolve() for p in self.train],
+            "val": [(root / p).resolve() for p in self.val]})
+
+
+class ArchSpec(_Strict):
+    """An architecture preset plus field overrides (see ``model.arch.ArchConfig``)."""
+
+    preset: str = "motionbev-lite"
+    overrides: dict[str, Any] = {}
+
+
+class OptimConfig(_Strict):
+    """SGD with momentum; linear warm-up over iterations, then ``gamma`` decay per epoch."""
+
+    lr: float = Field(0.01, gt=0)
+    momentum: float = Field(0.9, ge=0, lt=1)
+    weight_decay: float = Field(1e-4, ge=0)
+    warmup_iterations: int = Field(200, ge=0)
+    gamma: float = Field(0.95, gt=0, le=1)
+
+
+class AugmentConfig(_Strict):
+    """Random rigid transform of each training scan (before the grid projection)."""
+
+    enabled: bool = True
+    rotate: bool = True
+    flip_x: bool = True
+    flip_y: bool = True
+    translate_std_m: tuple[float, float, float] = (0.2, 0.2, 0.0)
+    scale_range: tuple[float, float] | None = None
+
+    @model_validator(mode="after")
+    def _check(self) -> AugmentConfig:
+        if min(self.translate_std_m) < 0:
+            raise ValueError("augment.translate_std_m must be >= 0")
+        if self.scale_range is not None and not 0 < self.scale_range[0] <= self.scale_range[1]:
+            raise ValueError("augment.scale_range must be (low, high) with 0 < low <= high")
+        return self
+
+
+class LossConfig(_Strict):
+    """Weighted cross-entropy (1/sqrt(frequency) weights) plus Lovasz-softmax, per voxel."""
+
+    ce_weight: float = Field(1.0, ge=0)
+    lovasz_weight: float = Field(1.0, ge=0)
+    class_weights: Literal["inverse_sqrt", "none"] = "inverse_sqrt"
+
+
+class TrainConfig(_Strict):
+    data: DataConfig
+    runtime: dict[str, Any] = {}
+    arch: ArchSpec = ArchSpec()
+    optim: OptimConfig = OptimConfig()
+    augment: AugmentConfig = AugmentConfig()
+    loss: LossConfig = LossConfig()
+    epochs: int = Field(10, ge=1)
+    batch_size: int = Field(2, ge=1)
+    seed: int = 0
+    num_threads: int = Field(2, ge=1)
+    device: Literal["auto", "cpu", "cuda"] = "auto"
+    sync_batchnorm: bool = False
+    log_every: int = Field(10, ge=1)
+    output_dir: Path = Path("out/train")
+    export_name: str = "model.pt"
+
+    @model_validator(mode="after")
+    def _check(self) -> TrainConfig:
+        if self.loss.ce_weight == 0 and self.loss.lovasz_weight == 0:
+            raise ValueError("loss: ce_weight and lovasz_weight cannot both be 0")
+        if not self.export_name.endswith(".pt") or "/" in self.export_name:
+            raise ValueError("export_name must be a file name ending in .pt")
+        return self
+
+    def runtime_config(self) -> MotionBEVConfig:
+        """The MotionBEVConfig the model runs under: ``runtime`` (``preset:`` + overrides) with
+        the grid resolution and circular padding of the architecture and out-of-grid masking on."""
+        data = dict(self.runtime)
+        preset = data.pop("preset", None)
+        base = load_preset(str(preset)).with_overrides(**data) if preset else from_dict(data)
+        arch = self._arch(base)
+        rho, phi, z = arch.grid_size
+        return base.with_overrides(grid={"rho_bins": rho, "phi_bins": phi, "z_bins": z,
+                                         "circular": arch.circular, "mask_out_of_grid": True})
+
+    def arch_config(self) -> ArchConfig:
+        return self._arch(self.runtime_config())
+
+    def _arch(self, runtime: MotionBEVConfig) -> ArchConfig:
+        """Preset + overrides; motion channels from the motion mode, grid size from the overrides
+        or else the preset, circular padding from the runtime grid (a conflict is an error)."""
+        over = dict(self.arch.overrides)
+        channels = runtime.motion.channels
+        if over.get("motion_channels", channels) != channels:
+            raise ConfigError(f"arch.overrides.motion_channels={over['motion_channels']} but "
+                              f"motion.mode={runtime.motion.mode!r} gives {channels} channels")
+        if over.get("circular", runtime.grid.circular) != runtime.grid.circular:
+            raise ConfigError("arch.overrides.circular disagrees with the runtime grid.circular")
+        over.update(motion_channels=channels, circular=runtime.grid.circular)
+        return get_preset(self.arch.preset).replace(**over)
+
+
+def train_config_from_dict(data: dict[str, Any], base_dir: Path) -> TrainConfig:
+    """Validate a training config dict; relative paths are taken from ``base_dir``."""
+    try:
+        cfg = TrainConfig.model_validate(data)
+    except ValidationError as exc:
+        msgs = [".".join(str(p) for p in e["loc"]) + ": " + e["msg"].removeprefix("Value error, ")
+                for e in exc.errors()]
+        raise ConfigError("invalid training config: " + "; ".join(msgs)) from None
+    base_dir = base_dir.resolve()
+    cfg = cfg.model_copy(update={"data": cfg.data.resolve(base_dir),
+                                 "output_dir": (base_dir / cfg.output_dir).resolve()})
+    cfg.arch_config()  # fail early on a bad runtime / arch combination
+    return cfg
+
+
+def load_train_config(path: Path | str) -> TrainConfig:
+    path = Path(path)
+    try:
+        data = yaml.safe_load(path.read_text())
+    except OSError as exc:
+        raise ConfigError(f"cannot read training config {path}: {exc.strerror}") from None
+    except yaml.YAMLError as exc:
+        raise ConfigError(f"training config {path} is not valid YAML: {exc}") from None
+    if not isinstance(data, dict):
+        raise ConfigError(f"training config {path} must be a mapping at top level")
+    return train_config_from_dict(data, path.resolve().parent)

@@ -1,0 +1,278 @@
+"""motionbev_node: online moving-object segmentation of a PointCloud2 stream.
+
+A thin rclpy adapter over :class:`motionbev_core.segmenter.Segmenter`. Callbacks only enqueue;
+one worker thread decodes, pairs each cloud with a pose (odometry interpolated at the cloud
+stamp, or KISS-ICP), runs the Segmenter and publishes. Every output copies the header of the
+scan it labels: in delayed mode that is the scan N-1 frames back, and the last N-1 scans of a
+stream are never published (there is no later scan to complete them).
+
+Topics (relative to the node namespace): in ``points`` (PointCloud2), ``odom`` (Odometry, with
+pose_source=odometry); out ``~/labeled``, ``~/moving``, ``~/static`` (PointCloud2),
+``~/odometry`` (Odometry, pose_source=kiss_icp) and ``/diagnostics``.
+"""
+
+from __future__ import annotations
+
+import sys
+import threading
+import time
+from collections import deque
+from typing import Any
+
+import rclpy
+from diagnostic_msgs.msg import DiagnosticArray
+from nav_msgs.msg import Odometry
+from rclpy.exceptions import ParameterException
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from sensor_msgs.msg import PointCloud2
+
+from motionbev_core.errors import MotionBEVError, PoseUnavailable
+from motionbev_core.pointcloud2 import result_clouds, to_scan
+from motionbev_core.scan import Result, Scan
+from motionbev_core.segmenter import Segmenter
+
+from .cloud_factory import rclpy_cloud
+from .diagnostics import NodeStats, ThrottledLog, diagnostic_array
+from .params import PARAM_FIELDS, build_config, declare, lidar_to_base_matrix
+from .pose_input import KissIcpPoses, OdometryPoses, odometry_msg
+from .qos import diagnostics_qos, odom_qos, output_qos, points_qos
+
+NODE_NAME = "motionbev"
+EXIT_STARTUP_ERROR = 2
+WORKER_JOIN_S = 10.0
+
+
+class LatestQueue:
+    """Bounded FIFO for the worker; when full, :meth:`put` drops the oldest (newest wins)."""
+
+    def __init__(self, depth: int) -> None:
+        self._items: deque[Any] = deque()
+        self._depth = depth
+        self._cond = threading.Condition()
+
+    def put(self, item: Any) -> bool:
+        """Enqueue; True when an older item had to be dropped."""
+        with self._cond:
+            dropped = len(self._items) >= self._depth
+            if dropped:
+                self._items.popleft()
+            self._items.append(item)
+            self._cond.notify()
+        return dropped
+
+    def get(self, timeout: float) -> Any | None:
+        with self._cond:
+            if not self._items:
+                self._cond.wait(timeout)
+            return self._items.popleft() if self._items else None
+
+    def wake(self) -> None:
+        with self._cond:
+            self._cond.notify_all()
+
+
+class MotionBEVNode(Node):
+    """Parameters -> Segmenter; subscriptions enqueue; a worker thread segments and publishes.
+
+    Raises ConfigError / ModelConfigError / rclpy ParameterException at construction when the
+    parameters or the model are unusable.
+    """
+
+    def __init__(self, **node_kwargs: Any) -> None:
+        super().__init__(NODE_NAME, **node_kwargs)
+        self.params = declare(self)
+        p = self.params
+        self.segmenter = Segmenter(build_config(p))
+        self.segmenter.warmup()
+        self.stats = NodeStats()
+        self._log = ThrottledLog(self.get_logger(), active=self.context.ok)
+        self._queue = LatestQueue(p.queue_depth)
+        self._stop = threading.Event()
+        self._odometry: OdometryPoses | None = None
+        self._kiss: KissIcpPoses | None = None
+        if p.pose_source == "odometry":
+            self._odometry = OdometryPoses(lidar_to_base_matrix(p), p.pose_tolerance_s)
+        else:
+            self._kiss = KissIcpPoses(self.segmenter.cfg.model.num_threads)
+
+        out_qos = output_qos(p.output_depth)
+        self._pubs = {name: self.create_publisher(PointCloud2, f"~/{name}", out_qos)
+                      for name in ("labeled", "moving", "static")
+                      if getattr(p, f"publish_{name}")}
+        self._odom_pub = (self.create_publisher(Odometry, "~/odometry", out_qos)
+                          if self._kiss is not None else None)
+        self._diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", diagnostics_qos())
+        self.create_subscription(PointCloud2, p.points_topic, self._on_points,
+                                 points_qos(p.input_reliability))
+        if self._odometry is not None:
+            self.create_subscription(Odometry, p.odom_topic, self._on_odom,
+                                     odom_qos(p.input_reliability))
+        self.create_timer(p.diagnostics_period_s, self._publish_diagnostics)
+        self.add_post_set_parameters_callback(self._on_parameters_set)
+
+        self._worker = threading.Thread(target=self._run, name="motionbev-worker", daemon=True)
+        self._worker.start()
+        seg = self.segmenter
+        self.get_logger().info(
+            f"model {seg.model_name} ({seg.cfg.motion.mode}, {seg.delay_frames} frames delay) on "
+            f"{seg.device}; points '{self.resolve_topic_name(p.points_topic)}', poses from "
+            f"{p.pose_source}; publishing {', '.join(self._pubs) or 'nothing'}")
+
+    # --- callbacks (executor thread): enqueue only ------------------------------------------
+
+    def _on_points(self, msg: PointCloud2) -> None:
+        self.stats.count("frames_in")
+        if self._queue.put((msg, time.monotonic())):
+            self.stats.count("dropped_queue")
+            self._log.warn("queue", "worker busy: dropped the oldest queued scan (queue_depth "
+                           f"{self.params.queue_depth})")
+
+    def _on_odom(self, msg: Odometry) -> None:
+        try:
+            restarted = self._odometry.add(msg)
+        except MotionBEVError as exc:
+            self.stats.count("bad_odometry")
+            self._log.warn("odom", f"ignored an Odometry message: {exc}")
+            return
+        if restarted:
+            self._log.warn("odom_restart", "odometry stamp went back: pose buffer restarted")
+
+    def _on_parameters_set(self, parameters: list[Parameter]) -> None:
+        for param in parameters:
+            if param.name in PARAM_FIELDS:
+                setattr(self.params, param.name, param.value)
+
+    def _publish_diagnostics(self) -> None:
+        seg = self.segmenter
+        report = self.stats.take_period(seg.window_fill)
+        info = {"mode": seg.cfg.motion.mode, "model": seg.model_name, "device": str(seg.device),
+                "pose_source": self.params.pose_source, "delay_frames": str(seg.delay_frames),
+                "points_topic": self.resolve_topic_name(self.params.points_topic)}
+        self._diag_pub.publish(diagnostic_array(
+            report, name=f"{self.get_fully_qualified_name()}: segmentation",
+            hardware_id=str(seg.device), info=info, stamp=self.get_clock().now().to_msg()))
+
+    # --- worker thread ------------------------------------------------------------------------
+
+    def _run(self) -> None:
+        try:
+            while not self._stop.is_set():
+                item = self._queue.get(timeout=0.1)
+                if item is not None:
+                    self._process(*item)
+        except BaseException as exc:  # a bug: keep the node up and report ERROR on diagnostics
+            if self._stop.is_set() or not self.context.ok():
+                return  # publishing raced with shutdown
+            self.stats.worker_error = f"{type(exc).__name__}: {exc}"
+            self.get_logger().fatal(f"worker stopped: {self.stats.worker_error}")
+
+    def _process(self, msg: PointCloud2, received: float) -> None:
+        t0 = time.perf_counter()
+        try:
+            scan = to_scan(msg)
+            if not scan.finite.any():
+                self.stats.count("empty_scans")
+                what = f"none of its {len(scan)} points is valid" if len(scan) else "no points"
+                self._log.warn("empty", f"skipped the scan at {_stamp_text(msg)}: {what}")
+                return
+            t1 = time.perf_counter()
+            scan.pose = self._pose(msg, scan, received)
+            t2 = time.perf_counter()
+            resets = self.segmenter.resets
+            results = self.segmenter.push(scan)
+        except PoseUnavailable as exc:
+            self.stats.count("pose_failures")
+            self._log.warn("pose", f"dropped the scan at {_stamp_text(msg)}: no pose ({exc})")
+            return
+        except MotionBEVError as exc:
+            self.stats.count("bad_messages")
+            self._log.warn("bad", f"dropped a bad PointCloud2: {exc}")
+            return
+        except Exception as exc:  # one failing scan must not stop the node
+            self.stats.count("errors")
+            self._log.warn("error", f"failed on a scan: {type(exc).__name__}: {exc}")
+            return
+        if self.segmenter.resets != resets:
+            self.stats.count("window_resets")
+            self._log.warn("reset", "scan stamp went back or jumped by more than "
+                           f"{self.segmenter.cfg.motion.max_gap_s} s: motion window restarted")
+        stages = {"decode": (t1 - t0) * 1e3, "pose": (t2 - t1) * 1e3}
+        for result in results:
+            self._publish(result, scan.stamp_ns, received, stages)
+
+    def _pose(self, msg: PointCloud2, scan: Scan, received: float) -> Any:
+        p = self.params
+        if self._odometry is not None:
+            return self._odometry.wait(scan.stamp_ns, p.pose_tolerance_s, received + p.pose_wait_s)
+        if self.segmenter.is_time_jump(scan.stamp_ns):
+            self._kiss.reset()  # the Segmenter restarts its window for the same reason
+        pose = self._kiss.register(scan.xyz, scan.time)
+        self._odom_pub.publish(odometry_msg(pose, msg.header, "odom", scan.frame_id))
+        return pose
+
+    def _publish(self, result: Result, newest_stamp_ns: int, received: float,
+                 stages: dict[str, float]) -> None:
+        t0 = time.perf_counter()
+        scan = result.scan
+        clouds = result_clouds(result, rclpy_cloud, self.params.static_includes_out_of_range,
+                               which=tuple(self._pubs))
+        for name, cloud in clouds.items():
+            self._pubs[name].publish(cloud)
+        timings = {**result.timings_ms, **stages, "publish": (time.perf_counter() - t0) * 1e3}
+        self.stats.record_output(timings, (time.monotonic() - received) * 1e3,
+                                 (newest_stamp_ns - scan.stamp_ns) * 1e-9)
+
+    # --- lifecycle ----------------------------------------------------------------------------
+
+    def close(self) -> None:
+        """Stop the worker (the scan in progress finishes; queued ones are discarded)."""
+        self._stop.set()
+        self._queue.wake()
+        if self._odometry is not None:
+            self._odometry.close()
+        self._worker.join(WORKER_JOIN_S)
+
+
+def _stamp_text(msg: Any) -> str:
+    return f"{msg.header.stamp.sec}.{msg.header.stamp.nanosec:09d}"
+
+
+def _startup_error(text: str) -> int:
+    print(f"motionbev_node: error: {text}", file=sys.stderr)
+    return EXIT_STARTUP_ERROR
+
+
+def main(args: list[str] | None = None) -> int:
+    """Entry point of ``ros2 run motionbev_ros motionbev_node``: exit 0 on Ctrl-C / SIGTERM,
+    2 with one line on stderr when the parameters or the model are unusable."""
+    try:
+        try:
+            rclpy.init(args=args)
+        except Exception as exc:  # rcl rejects the command line (e.g. a malformed -p rule)
+            return _startup_error(f"cannot start ROS: {exc}")
+        try:
+            node = MotionBEVNode()
+        except (MotionBEVError, ParameterException) as exc:
+            return _startup_error(str(exc))
+        try:
+            rclpy.spin(node)
+        except ExternalShutdownException:
+            pass
+        except Exception:
+            if node.context.ok():
+                raise
+            # else: a callback or the wait set raced with the signal's context shutdown
+        finally:
+            node.close()
+            node.destroy_node()
+    except KeyboardInterrupt:
+        pass
+    finally:
+        rclpy.try_shutdown()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

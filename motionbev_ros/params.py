@@ -1,0 +1,197 @@
+"""Node parameters: one typed table, declared with ParameterDescriptors, mapped onto the config.
+
+Parameters with a ``config`` path take their default and their allowed values from the
+``motionbev_core.config`` schema and override that field of the runtime config; the rest of the
+config (grid, thresholds) comes from ``sensor_preset`` or, when set, ``config_file``.
+Parameters that need a restart are read-only (dynamic changes are rejected by rclpy).
+"""
+
+from __future__ import annotations
+
+import math
+import typing
+from dataclasses import MISSING, dataclass, field, fields
+from typing import Any
+
+import numpy as np
+from pydantic import BaseModel
+from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
+
+from motionbev_core.config import (
+    MotionBEVConfig,
+    SensorConfig,
+    from_dict,
+    load_preset,
+    load_yaml,
+    preset_names,
+)
+from motionbev_core.errors import ConfigError
+from motionbev_core.odometry import pose_from_xyzrpy
+
+# The config field that sensor_preset names: it selects the preset, it is not an override.
+PRESET_FIELD = "sensor.name"
+
+
+def schema_field(path: str) -> Any:
+    """The pydantic FieldInfo of a dotted config path, e.g. ``motion.mode``."""
+    model: type[BaseModel] = MotionBEVConfig
+    *parents, leaf = path.split(".")
+    for part in parents:
+        model = model.model_fields[part].annotation
+    return model.model_fields[leaf]
+
+
+def _schema_default(path: str) -> Any:
+    default = schema_field(path).default
+    return "" if default is None else default
+
+
+def _schema_choices(path: str) -> tuple[str, ...] | None:
+    annotation = schema_field(path).annotation
+    return typing.get_args(annotation) if typing.get_origin(annotation) is typing.Literal else None
+
+
+def _param(default: Any, description: str, *, config: str | None = None,
+           choices: tuple[str, ...] | None = None, bounds: tuple[float, float] | None = None,
+           dynamic: bool = False) -> Any:
+    meta = {"description": description, "config": config, "choices": choices,
+            "bounds": bounds, "dynamic": dynamic}
+    if isinstance(default, list):
+        return field(default_factory=lambda: list(default), metadata=meta)
+    return field(default=default, metadata=meta)
+
+
+def _schema_param(path: str, description: str, *,
+                  bounds: tuple[float, float] | None = None) -> Any:
+    return _param(_schema_default(path), description, config=path,
+                  choices=_schema_choices(path), bounds=bounds)
+
+
+@dataclass
+class NodeParams:
+    """Every parameter of motionbev_node, with its default."""
+
+    points_topic: str = _param("points", "sensor_msgs/PointCloud2 input topic")
+    odom_topic: str = _param(
+        "odom", "nav_msgs/Odometry input (pose_source=odometry): the pose of the base frame")
+    pose_source: str = _param(
+        "odometry", "odometry: poses from odom_topic, interpolated at each cloud stamp; "
+        "kiss_icp: KISS-ICP in-process, published on ~/odometry", choices=("odometry", "kiss_icp"))
+    lidar_to_base: list[float] = _param(
+        [0.0] * 6, "pose of the lidar in the odometry's base frame (T_base_lidar): x y z (m) "
+        "roll pitch yaw (rad); pose of the lidar = T_world_base @ T_base_lidar")
+    pose_tolerance_s: float = _param(
+        0.02, "how far (s) a cloud stamp may lie outside the buffered odometry and still get an "
+        "extrapolated pose", bounds=(0.0, 1.0), dynamic=True)
+    pose_wait_s: float = _param(
+        0.25, "how long (s, wall clock) a cloud waits for an odometry message newer than its "
+        "stamp before it is dropped", bounds=(0.0, 10.0), dynamic=True)
+    sensor_preset: str = _param(
+        SensorConfig().name, "sensor preset that sets grid bounds and thresholds",
+        config=PRESET_FIELD, choices=tuple(preset_names()))
+    config_file: str = _param(
+        "", "core config YAML (may start with 'preset: NAME'); replaces sensor_preset as the base "
+        "config; the parameters below still override their fields")
+    mode: str = _schema_param(
+        "motion.mode", "delayed: 8 motion channels, labels ~0.7 s late; no_delay: immediate")
+    max_gap_s: float = _schema_param(
+        "motion.max_gap_s", "a stamp gap above this (or going backwards) restarts the window",
+        bounds=(0.001, 3600.0))
+    model_path: str = _schema_param(
+        "model.path", "TorchScript model file; empty: the bundled default for the mode")
+    device: str = _schema_param("model.device", "torch device")
+    num_threads: int = _schema_param("model.num_threads", "torch CPU threads", bounds=(1, 256))
+    queue_depth: int = _param(
+        1, "scans waiting for the worker; when full the oldest is dropped (newest wins)",
+        bounds=(1, 100))
+    input_reliability: str = _param(
+        "best_effort", "QoS of points and odom: best_effort (SensorDataQoS, live drivers) or "
+        "reliable (bag replay, no scan lost)", choices=("best_effort", "reliable"))
+    output_depth: int = _param(
+        10, "history depth of the reliable outputs (>= 8 keeps the burst after a window reset)",
+        bounds=(1, 1000))
+    publish_labeled: bool = _param(
+        True, "publish ~/labeled: every input point and field + label (uint8) + moving_prob")
+    publish_moving: bool = _param(True, "publish ~/moving: the points labelled moving")
+    publish_static: bool = _param(True, "publish ~/static: the points labelled static")
+    static_includes_out_of_range: bool = _param(
+        True, "~/static also holds the finite points outside the grid (unknown label)",
+        dynamic=True)
+    diagnostics_period_s: float = _param(
+        1.0, "period of the /diagnostics report", bounds=(0.05, 60.0))
+
+
+PARAM_FIELDS = {f.name: f for f in fields(NodeParams)}
+
+
+def descriptor(name: str) -> ParameterDescriptor:
+    """The ParameterDescriptor of one parameter (description, range, read_only)."""
+    f = PARAM_FIELDS[name]
+    meta = f.metadata
+    desc = ParameterDescriptor(name=name, description=meta["description"],
+                               read_only=not meta["dynamic"])
+    if meta["config"]:
+        desc.description += f" (config: {meta['config']})"
+    if meta["choices"]:
+        desc.additional_constraints = "one of: " + ", ".join(meta["choices"])
+    if meta["bounds"]:
+        lo, hi = meta["bounds"]
+        if isinstance(default_of(name), int):
+            desc.integer_range = [IntegerRange(from_value=int(lo), to_value=int(hi), step=1)]
+        else:
+            desc.floating_point_range = [FloatingPointRange(from_value=float(lo),
+                                                            to_value=float(hi), step=0.0)]
+    return desc
+
+
+def default_of(name: str) -> Any:
+    f = PARAM_FIELDS[name]
+    return f.default if f.default is not MISSING else f.default_factory()
+
+
+def declare(node: Any) -> NodeParams:
+    """Declare every parameter on ``node``; return the values, validated (ConfigError)."""
+    values = {}
+    for name in PARAM_FIELDS:
+        node.declare_parameter(name, default_of(name), descriptor(name))
+        values[name] = node.get_parameter(name).value
+    values["lidar_to_base"] = [float(v) for v in values["lidar_to_base"]]
+    params = NodeParams(**values)
+    validate(params)
+    return params
+
+
+def validate(params: NodeParams) -> None:
+    """What descriptors cannot express: choices of string parameters, the lidar_to_base vector."""
+    for name, f in PARAM_FIELDS.items():
+        choices = f.metadata["choices"]
+        value = getattr(params, name)
+        if choices and value not in choices:
+            raise ConfigError(f"parameter {name}={value!r} must be one of: {', '.join(choices)}")
+    vec = params.lidar_to_base
+    if len(vec) != 6 or not all(math.isfinite(v) for v in vec):
+        raise ConfigError(f"parameter lidar_to_base={vec} must be 6 finite numbers "
+                          "(x y z roll pitch yaw)")
+
+
+def build_config(params: NodeParams) -> MotionBEVConfig:
+    """The runtime config: preset or config_file, then the parameters that map onto fields.
+
+    Invalid values raise ConfigError naming the field (validated by the core schema).
+    """
+    base = load_yaml(params.config_file) if params.config_file else load_preset(
+        params.sensor_preset)
+    data = base.to_dict()
+    for name, f in PARAM_FIELDS.items():
+        path = f.metadata["config"]
+        if path is None or path == PRESET_FIELD:
+            continue
+        section, key = path.split(".")
+        value = getattr(params, name)
+        data[section][key] = None if (value == "" and path == "model.path") else value
+    return from_dict(data)
+
+
+def lidar_to_base_matrix(params: NodeParams) -> np.ndarray:
+    """T_base_lidar as a 4x4 matrix."""
+    return pose_from_xyzrpy(*params.lidar_to_base)

@@ -1,0 +1,48 @@
+"""Small random networks and inputs for the model tests."""
+
+from __future__ import annotations
+
+import torch
+from torch import nn
+
+from motionbev_core.model.arch import ArchConfig
+from motionbev_core.model.network import MotionBEVNet
+
+# A tiny architecture: phi 32 so that every level has an even width (exact phi-shift
+# equivariance by 16 columns); rho 20 is odd after two poolings (20 -> 10 -> 5 -> 2 -> 1).
+TINY = ArchConfig("tiny", motion_channels=3, grid_size=(20, 32, 4), width=4,
+                  pointnet_dims=(8, 16), compression=6)
+
+
+@torch.no_grad()
+def randomize_batchnorm(net: nn.Module, seed: int = 0) -> nn.Module:
+    """Non-trivial BN affine and running statistics, so that BN is never an identity."""
+    gen = torch.Generator().manual_seed(seed)
+    for bn in net.modules():
+        if isinstance(bn, nn.modules.batchnorm._BatchNorm):
+            n = bn.num_features
+            bn.weight.copy_(torch.rand(n, generator=gen) * 0.8 + 0.6)
+            bn.bias.copy_(torch.randn(n, generator=gen) * 0.2)
+            bn.running_mean.copy_(torch.randn(n, generator=gen) * 0.3)
+            bn.running_var.copy_(torch.rand(n, generator=gen) + 0.5)
+    return net
+
+
+def random_net(arch: ArchConfig = TINY, seed: int = 0) -> MotionBEVNet:
+    torch.manual_seed(seed)
+    return randomize_batchnorm(MotionBEVNet(arch), seed).eval()
+
+
+def random_inputs(arch: ArchConfig, n: int, seed: int = 0, batch_size: int = 1,
+                  ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor, int]:
+    """Features, motion (mostly zero, some positive), voxel indices, batch indices, batch size."""
+    gen = torch.Generator().manual_seed(seed)
+    h, w, z = arch.grid_size
+    feat = torch.randn(n, 9, generator=gen)
+    motion = torch.rand(n, arch.motion_channels, generator=gen) * 4.0
+    motion[torch.rand(n, generator=gen) < 0.7] = 0.0
+    index = torch.stack([torch.randint(0, h, (n,), generator=gen),
+                         torch.randint(0, w, (n,), generator=gen),
+                         torch.randint(0, z, (n,), generator=gen)], dim=1)
+    batch = torch.randint(0, batch_size, (n,), generator=gen)
+    return feat, motion, index, batch, batch_size

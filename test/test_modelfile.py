@@ -1,0 +1,170 @@
+"""Model files: export / load round trip, torch-only loading, config checks, clear errors."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+
+import pytest
+import torch
+from model_helpers import TINY, random_inputs, random_net
+
+from motionbev_core.config import MotionBEVConfig
+from motionbev_core.errors import ModelConfigError
+from motionbev_core.model.fold import fold_batchnorm
+from motionbev_core.model.modelfile import (
+    check_compatible,
+    config_for_arch,
+    export_model,
+    import_checkpoint_to_model,
+    load_model,
+    sha256_of,
+)
+
+DELAYED = MotionBEVConfig().with_overrides(motion={"n_last": 2, "n_prev": 1})   # 3 channels
+PROVENANCE = {"training": "unit test", "seed": 0, "command": ["pytest"]}
+
+
+@pytest.fixture(scope="module")
+def exported(tmp_path_factory):
+    net = random_net()
+    path = tmp_path_factory.mktemp("model") / "tiny.pt"
+    export_model(net, TINY, config_for_arch(TINY, DELAYED), path, PROVENANCE)
+    return net, path
+
+
+def test_round_trip_outputs_and_embedded_config(exported):
+    net, path = exported
+    loaded = load_model(path, runtime=DELAYED)
+    assert isinstance(loaded.module, torch.jit.ScriptModule)
+    assert loaded.arch == TINY and loaded.provenance == PROVENANCE and loaded.device == "cpu"
+    assert loaded.cfg == config_for_arch(TINY, DELAYED) and loaded.cfg.grid.size == (20, 32, 4)
+    inputs = random_inputs(TINY, 700, batch_size=2)
+    with torch.no_grad():
+        ref = net(*inputs)
+        folded = fold_batchnorm(net)(*inputs)
+        out = loaded.module(*inputs)
+    assert torch.equal(out, folded)
+    assert torch.allclose(out, ref, atol=1e-5)
+
+
+def test_export_leaves_the_given_network_alone(exported):
+    net, _ = exported
+    assert not net.training and any(isinstance(m, torch.nn.BatchNorm2d) for m in net.modules())
+
+
+def test_model_file_runs_with_only_torch(exported, tmp_path):
+    net, path = exported
+    inputs = random_inputs(TINY, 500, seed=9)
+    torch.save(list(inputs[:4]), tmp_path / "inputs.pt")
+    code = (
+        "import sys, torch\n"
+        f"m = torch.jit.load({str(path)!r})\n"
+        f"feat, motion, index, batch = torch.load({str(tmp_path / 'inputs.pt')!r})\n"
+        "with torch.no_grad():\n"
+        "    out = m(feat, motion, index, batch, 1)\n"
+        f"torch.save(out, {str(tmp_path / 'out.pt')!r})\n"
+        "assert not [n for n in sys.modules if n.startswith('motionbev')]\n"
+    )
+    env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
+    proc = subprocess.run([sys.executable, "-c", code], cwd=tmp_path, env=env,
+                          capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stderr
+    with torch.no_grad():
+        ref = fold_batchnorm(net)(*inputs)
+    assert torch.allclose(torch.load(tmp_path / "out.pt"), ref, atol=1e-6)
+
+
+def test_mismatching_runtime_config_names_each_field(exported):
+    _, path = exported
+    runtime = DELAYED.with_overrides(motion={"mode": "no_delay", "ratio": 0.3},
+                                     grid={"rho_max": 60.0})
+    with pytest.raises(ModelConfigError) as err:
+        load_model(path, runtime=runtime)
+    msg = str(err.value)
+    assert msg.startswith("model file tiny.pt was trained for ")
+    assert "motion.mode='delayed' but the runtime config has 'no_delay'" in msg
+    assert "motion.ratio=0.2 but the runtime config has 0.3" in msg
+    assert "grid.rho_max=50.15 but the runtime config has 60.0" in msg
+    assert "motion channels=3 but the runtime config has 1" in msg
+
+
+def test_grid_sizes_follow_the_model(exported):
+    _, path = exported
+    runtime = DELAYED.with_overrides(grid={"rho_bins": 480, "phi_bins": 360, "z_bins": 32,
+                                           "mask_out_of_grid": True,
+                                           "rho_max": 50.15 + 1e-8})
+    assert load_model(path, runtime=runtime).cfg.grid.size == TINY.grid_size
+
+
+def test_check_compatible_compares_motion_image_and_circular():
+    model_cfg = config_for_arch(TINY, DELAYED)
+    runtime = DELAYED.with_overrides(grid={"circular": False},
+                                     motion={"image": {"range_max": 80.0}})
+    with pytest.raises(ModelConfigError, match=r"grid.circular=True .* has False; for "
+                                               r"motion.image.range_max=60.0 .* has 80.0"):
+        check_compatible(model_cfg, TINY, runtime)
+    check_compatible(model_cfg, TINY, DELAYED)
+
+
+def test_export_rejects_inconsistent_config(tmp_path):
+    with pytest.raises(ModelConfigError, match="grid size"):
+        export_model(random_net(), TINY, DELAYED, tmp_path / "x.pt", {})
+    with pytest.raises(ModelConfigError, match="takes 3 motion channel"):
+        config_for_arch(TINY, MotionBEVConfig())
+    with pytest.raises(ModelConfigError, match="JSON"):
+        export_model(random_net(), TINY, config_for_arch(TINY, DELAYED), tmp_path / "x.pt",
+                     {"seed": object()})
+
+
+def test_unreadable_files_give_one_clear_line(exported, tmp_path):
+    _, path = exported
+    truncated = tmp_path / "truncated.pt"
+    truncated.write_bytes(path.read_bytes()[: path.stat().st_size // 2])
+    garbage = tmp_path / "garbage.pt"
+    garbage.write_bytes(b"\x00\x01 definitely not a model")
+    state_dict = tmp_path / "state_dict.pt"
+    torch.save(random_net().state_dict(), state_dict)
+    bare = tmp_path / "bare_script.pt"
+    torch.jit.script(random_net()).save(str(bare))
+    cases = [(tmp_path / "absent.pt", "not found"), (truncated, "not a readable TorchScript"),
+             (garbage, "not a readable TorchScript"), (state_dict, "not a readable TorchScript"),
+             (bare, "no embedded motionbev.json")]
+    for file, what in cases:
+        with pytest.raises(ModelConfigError, match=what) as err:
+            load_model(file)
+        assert "\n" not in str(err.value)
+
+
+def test_devices(exported):
+    _, path = exported
+    assert load_model(path, device="auto").device == ("cuda" if torch.cuda.is_available()
+                                                       else "cpu")
+    with pytest.raises(ModelConfigError, match="model.device"):
+        load_model(path, device="tpu")
+    if not torch.cuda.is_available():
+        with pytest.raises(ModelConfigError, match="CUDA is not available"):
+            load_model(path, device="cuda")
+
+
+def test_imported_authors_weights_reproduce_the_fixture(tmp_path, shared_dir):
+    from motionbev_core.config import GridConfig
+    from motionbev_core.grid import PolarGrid
+
+    fixture = torch.load(shared_dir / "reference" / "network_fixture.pt", weights_only=True)
+    ckpt = tmp_path / "MotionBEV-kitti-val.pt"
+    torch.save(fixture["state_dict"], ckpt)
+    path = import_checkpoint_to_model(ckpt, tmp_path / "motionbev.pt", MotionBEVConfig())
+    loaded = load_model(path, runtime=MotionBEVConfig())
+    assert loaded.arch.name == "motionbev"
+    assert loaded.provenance["checkpoint"] == ckpt.name
+    assert loaded.provenance["checkpoint_sha256"] == sha256_of(ckpt)
+    points = fixture["points"].numpy()
+    proj = PolarGrid(GridConfig()).project(points[:, :3], points[:, 3])
+    with torch.inference_mode():
+        logits = loaded.module(torch.from_numpy(proj.features), fixture["motion"],
+                               torch.from_numpy(proj.index),
+                               torch.zeros(len(points), dtype=torch.int64), 1)
+    assert (logits - fixture["point_logits"]).abs().max().item() < 1e-4
+    assert torch.equal(logits.argmax(dim=1), fixture["point_labels"])

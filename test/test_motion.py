@@ -1,0 +1,330 @@
+"""MotionWindow: the authors' fixture bit for bit, the residual rules, real KITTI scans,
+a synthetic moving box, streaming order and bad input."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from motionbev_core.config import GridConfig, MotionConfig
+from motionbev_core.errors import ConfigError, PoseError, ScanError
+from motionbev_core.grid import PolarGrid
+from motionbev_core.motion import MotionWindow
+
+SHARED = Path(__file__).resolve().parents[1].parent / "shared"
+FIXTURE = SHARED / "reference" / "motion_fixture.npz"
+KITTI = SHARED / "data" / "semantickitti-seq00-frames000-009" / "sequences" / "00"
+GRIDS = ("reference", "network")
+
+
+def run(frames: list[tuple[np.ndarray, np.ndarray]], grid: GridConfig | None = None,
+        **motion: object) -> list[np.ndarray]:
+    """Stream (points, pose) pairs through a fresh window plus flush; channels per frame."""
+    window = MotionWindow(MotionConfig(**motion), grid or GridConfig())
+    outs = [o for i, (xyz, pose) in enumerate(frames) for o in window.push(xyz, pose, i)]
+    outs += window.flush()
+    assert [o.token for o in outs] == list(range(len(frames)))
+    return [o.channels for o in outs]
+
+
+def yaw_pose(x: float, y: float, yaw: float) -> np.ndarray:
+    pose = np.eye(4)
+    pose[:2, :2] = [[np.cos(yaw), -np.sin(yaw)], [np.sin(yaw), np.cos(yaw)]]
+    pose[:2, 3] = [x, y]
+    return pose
+
+
+# --- the authors' generator -------------------------------------------------------------
+
+@pytest.fixture(scope="module")
+def fixture() -> dict[str, np.ndarray]:
+    if not FIXTURE.is_file():
+        pytest.skip("../shared/reference/motion_fixture.npz is absent")
+    with np.load(FIXTURE) as data:
+        return dict(data)
+
+
+def fixture_frames(fx: dict[str, np.ndarray]) -> list[tuple[np.ndarray, np.ndarray]]:
+    return [(fx[f"scan_{i}"][:, :3], fx[f"pose_{i}"]) for i in range(14)]
+
+
+def test_fixture_delayed_reproduces_generator(fixture: dict[str, np.ndarray]) -> None:
+    channels = run(fixture_frames(fixture))
+    mismatched = total = 0
+    for i, got in enumerate(channels):
+        want = fixture[f"residual_{i}"]
+        assert got.shape == want.shape and got.dtype == np.float32
+        mismatched += int((got != want).any(axis=1).sum())
+        total += len(want)
+    print(f"motion fixture: {mismatched} of {total} points differ")
+    assert mismatched <= 0.001 * total
+    # the fixture is not trivial: every frame's channels carry values
+    assert all((fixture[f"residual_{i}"] != 0).any() for i in range(14))
+
+
+def test_fixture_no_delay_is_column_zero(fixture: dict[str, np.ndarray]) -> None:
+    channels = run(fixture_frames(fixture), mode="no_delay")
+    for i, got in enumerate(channels):
+        assert got.shape == (len(fixture[f"scan_{i}"]), 1)
+        if i < 7:
+            assert not got.any()
+        else:
+            np.testing.assert_array_equal(got[:, 0], fixture[f"residual_{i}"][:, 0])
+
+
+# --- the residual rules on hand-placed points -------------------------------------------
+
+def pole(x: float, half: float, y: float = 0.0) -> np.ndarray:
+    """Two points at heights +-half and 3-D range x: one cell in both geometries for the
+    ranges used here (away from the bin edges of both)."""
+    h = float(np.sqrt(x * x - half * half - y * y))
+    return np.array([[h, y, half], [h, y, -half]], dtype=np.float32)
+
+
+def rule_frames(prev: np.ndarray, last: np.ndarray) -> list[tuple[np.ndarray, np.ndarray]]:
+    return [(prev, np.eye(4))] * 4 + [(last, np.eye(4))] * 4
+
+
+@pytest.mark.parametrize("grid", GRIDS)
+def test_vanished_needs_unoccluded_cell_and_ratio(grid: str) -> None:
+    high = pole(9.98, 1.0)                      # span 2.0 in the older scans
+    wall = pole(30.06, 1.0)                     # a farther cell of the same row
+    empty = np.zeros((0, 3), np.float32)
+    two = np.float32(1.0) - np.float32(-1.0)
+
+    channels = run(rule_frames(high, wall), feature_grid=grid)
+    np.testing.assert_array_equal(channels[0][:, 7], [two, two])    # vanished
+    assert not channels[4].any()                # the wall appeared behind the pole: occluded
+    channels = run(rule_frames(high, wall), feature_grid=grid, occlusion=False)
+    np.testing.assert_array_equal(channels[4][:, 3], [two, two])
+
+    channels = run(rule_frames(high, empty), feature_grid=grid)
+    assert not channels[0].any()                # the row is empty now: occluded
+    channels = run(rule_frames(high, empty), feature_grid=grid, occlusion=False)
+    np.testing.assert_array_equal(channels[0][:, 7], [two, two])
+
+    small = np.float32(0.15) - np.float32(-0.15)
+    channels = run(rule_frames(high, np.vstack([pole(9.98, 0.15), wall])), feature_grid=grid)
+    np.testing.assert_array_equal(channels[0][:, 7], [two - small] * 2)   # 0.3 <= 0.2 * 2
+    channels = run(rule_frames(high, np.vstack([pole(9.98, 0.25), wall])), feature_grid=grid)
+    assert not channels[0].any()                # 0.5 > 0.2 * 2
+
+    channels = run(rule_frames(pole(9.98, 0.15), wall), feature_grid=grid)
+    assert not channels[0].any()                # span 0.3 < min_height
+
+
+def test_max_height_on_network_grid() -> None:
+    wall = np.array([[30.0, 0.0, 1.0], [30.0, 0.0, -1.0]], np.float32)
+    for top, bottom, kept in ((1.9, -2.3, False), (1.9, -1.9, True)):
+        tall = np.array([[10.0, 0.0, top], [10.0, 0.0, bottom]], np.float32)
+        channels = run(rule_frames(tall, wall), feature_grid="network")
+        assert channels[0][:, 7].any() == kept
+
+
+# --- geometry -----------------------------------------------------------------------------
+
+def test_network_cells_are_polar_grid_columns() -> None:
+    grid = GridConfig()
+    polar = PolarGrid(grid)
+    rho = (grid.rho_min + np.arange(grid.rho_bins + 1) * polar.interval[0]).astype(np.float32)
+    phi = (grid.phi_min + np.arange(grid.phi_bins + 1) * polar.interval[1]).astype(np.float32)
+    r, p = (a.ravel() for a in np.meshgrid(rho, phi))
+    pts = []
+    for step in (-np.inf, 0.0, np.inf):         # every bin edge and one float32 step aside
+        rr = np.nextafter(r, np.float32(step)) if step else r
+        pp = np.nextafter(p, np.float32(step)) if step else p
+        pts.append(np.stack([rr * np.cos(pp), rr * np.sin(pp), np.zeros_like(rr)], 1))
+    rng = np.random.default_rng(3)
+    bounds = np.float32([grid.z_min, grid.z_max])
+    z_edges = np.concatenate([bounds, np.nextafter(bounds, np.float32(-9)),
+                              np.nextafter(bounds, np.float32(9))])
+    on_z = rng.uniform(-30, 30, (len(z_edges), 3))
+    on_z[:, 2] = z_edges
+    pts += [on_z, rng.uniform([-55, -55, -4.5], [55, 55, 2.5], (50_000, 3))]
+    xyz = np.concatenate(pts).astype(np.float32)
+    geometry = MotionWindow(MotionConfig(feature_grid="network"), grid).geometry
+    keys = geometry.cell_keys(np.ascontiguousarray(xyz.T))
+    proj = polar.project(xyz)
+    pol = proj.features[:, 3:6].astype(np.float64)
+    inside = (pol[:, 0] >= grid.rho_min) & (pol[:, 0] <= grid.rho_max)
+    inside &= (pol[:, 2] >= grid.z_min) & (pol[:, 2] <= grid.z_max)
+    assert inside.sum() > 100_000 and (~inside).sum() > 5_000
+    np.testing.assert_array_equal(keys[inside], proj.cell_key[inside])
+    assert (keys[~inside] == grid.rho_bins * grid.phi_bins).all()
+
+
+# --- a synthetic street: static ground and walls, one moving box, moving sensor ----------
+
+def street(frames: int = 14, seed: int = 0) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:
+    """(points in the sensor frame, pose, label 0 ground / 1 wall / 2 box) per frame, points
+    freshly sampled on the surfaces each frame (so that static heights never match exactly)."""
+    rng = np.random.default_rng(seed)
+    out = []
+    for i in range(frames):
+        pose = yaw_pose(0.5 * i, 0.02 * i * i, np.deg2rad(0.5 * i))
+        ground = rng.uniform([-30, -12, 0], [45, 10, 0], (20_000, 3))
+        ground[:, 2] = -1.73 + rng.normal(0, 0.01, len(ground))
+        walls = rng.uniform([-30, 0, -1.73], [45, 0, 3.0], (16_000, 3))
+        walls[:, 1] = np.where(np.arange(len(walls)) % 2, 10.0, -12.0)
+        walls[:, 1] += rng.normal(0, 0.01, len(walls))
+        box = rng.uniform([0, 0, 0], [4, 2, 1.5], (3_000, 3))
+        face = rng.integers(0, 5, len(box))        # top, and the four sides
+        box[face == 0, 2] = 1.5
+        box[face == 1, 0], box[face == 2, 0] = 0.0, 4.0
+        box[face == 3, 1], box[face == 4, 1] = 0.0, 2.0
+        box += [30.0 - 1.0 * i, -4.0, -1.73]
+        world = np.vstack([ground, walls, box])
+        label = np.repeat([0, 1, 2], [len(ground), len(walls), len(box)])
+        sensor = (world - pose[:3, 3]) @ pose[:3, :3]
+        out.append((sensor.astype(np.float32), pose, label))
+    return out
+
+
+@pytest.fixture(scope="module")
+def street_frames() -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:
+    return street()
+
+
+@pytest.mark.parametrize("grid", GRIDS)
+def test_moving_box_stands_out(grid: str, street_frames: list) -> None:
+    channels = run([(xyz, pose) for xyz, pose, _ in street_frames], feature_grid=grid)
+    labels = [label for _, _, label in street_frames]
+
+    def moving(cls: int) -> float:
+        return float(np.concatenate([(ch != 0).any(axis=1)[lab == cls]
+                                     for ch, lab in zip(channels, labels, strict=True)]).mean())
+
+    box, wall, ground = moving(2), moving(1), moving(0)
+    print(f"{grid}: non-zero channels on box {box:.3f}, walls {wall:.4f}, ground {ground:.4f}")
+    assert box > 0.5
+    assert wall < 0.05 and ground < 0.05   # ground points share cells with the box
+
+
+@pytest.mark.parametrize("grid", GRIDS)
+def test_no_delay_equals_delayed_channel_zero(grid: str, street_frames: list) -> None:
+    frames = [(xyz, pose) for xyz, pose, _ in street_frames]
+    delayed = run(frames, feature_grid=grid)
+    instant = run(frames, feature_grid=grid, mode="no_delay")
+    assert any(ch.any() for ch in instant)
+    for full, d0 in zip(delayed, instant, strict=True):
+        np.testing.assert_array_equal(full[:, :1], d0)
+
+
+def test_reset_emits_pending_and_restarts(street_frames: list) -> None:
+    frames = [(xyz, pose) for xyz, pose, _ in street_frames]
+    window = MotionWindow(MotionConfig())
+    early = [o for i, (xyz, pose) in enumerate(frames[:10]) for o in window.push(xyz, pose, i)]
+    pending = window.reset()
+    assert [o.token for o in early + pending] == list(range(10))
+    assert window.fill == 0
+    fresh = run(frames[2:])
+    after = [o for i, (xyz, pose) in enumerate(frames[2:]) for o in window.push(xyz, pose, i)]
+    after += window.flush()
+    assert len(after) == len(fresh)
+    for got, want in zip(after, fresh, strict=True):
+        np.testing.assert_array_equal(got.channels, want)
+
+
+# --- real KITTI scans -----------------------------------------------------------------------
+
+def kitti_frames() -> list[tuple[np.ndarray, np.ndarray]]:
+    """Velodyne scans with KITTI GT poses in the LiDAR frame: inv(Tr) @ P @ Tr."""
+    calib = dict(line.split(":", 1) for line in (KITTI / "calib.txt").read_text().splitlines()
+                 if ":" in line)
+    tr = np.vstack([np.array(calib["Tr"].split(), float).reshape(3, 4), [0, 0, 0, 1]])
+    poses = [np.vstack([np.array(line.split(), float).reshape(3, 4), [0, 0, 0, 1]])
+             for line in (KITTI / "poses.txt").read_text().splitlines() if line.strip()]
+    scans = [np.fromfile(f, np.float32).reshape(-1, 4)[:, :3]
+             for f in sorted((KITTI / "velodyne").glob("*.bin"))]
+    assert len(scans) == len(poses) == 10
+    return [(xyz, np.linalg.inv(tr) @ pose @ tr) for xyz, pose in zip(scans, poses, strict=True)]
+
+
+@pytest.mark.skipif(not KITTI.is_dir(), reason="../shared KITTI frames are absent")
+def test_kitti_static_structure_cancels_with_poses() -> None:
+    frames = kitti_frames()
+    aligned = np.concatenate(run(frames))
+    unaligned = np.concatenate(run([(xyz, np.eye(4)) for xyz, _ in frames]))
+    frac_aligned, frac_unaligned = (aligned != 0).mean(), (unaligned != 0).mean()
+    print(f"KITTI non-zero channel values: {frac_aligned:.4f} with GT poses, "
+          f"{frac_unaligned:.4f} with identity poses")
+    # the car drives ~0.86 m per frame: without poses static structure leaves many residuals
+    assert 0.001 < frac_aligned < 0.1
+    assert frac_aligned < 0.7 * frac_unaligned
+    assert np.abs(aligned).max() <= MotionConfig().max_height
+
+
+# --- streaming contract and bad input ----------------------------------------------------------
+
+@pytest.mark.parametrize("mode", ["delayed", "no_delay"])
+@pytest.mark.parametrize("count", [1, 7, 8, 9, 13])
+def test_every_scan_comes_out_once_in_order(mode: str, count: int) -> None:
+    rng = np.random.default_rng(count)
+    sizes = [0 if i == 2 else int(rng.integers(50, 400)) for i in range(count)]
+    window = MotionWindow(MotionConfig(mode=mode))
+    outs = []
+    for i, m in enumerate(sizes):
+        got = window.push(rng.uniform(-30, 30, (m, 3)).astype(np.float32),
+                          yaw_pose(0.3 * i, 0, 0.01 * i), token=("scan", i))
+        expected = 1 if mode == "no_delay" or i >= 7 else 0
+        assert len(got) == expected
+        outs += got
+        assert window.fill == min(i + 1, 7)
+    outs += window.flush()
+    assert window.fill == 0 and window.flush() == []
+    assert [o.token for o in outs] == [("scan", i) for i in range(count)]
+    channels = MotionConfig(mode=mode).channels
+    for o, m in zip(outs, sizes, strict=True):
+        assert o.channels.shape == (m, channels) and o.channels.dtype == np.float32
+    if count < 8:
+        assert not any(o.channels.any() for o in outs)
+
+
+def test_no_delay_reset_returns_nothing() -> None:
+    window = MotionWindow(MotionConfig(mode="no_delay"))
+    window.push(np.ones((5, 3), np.float32), np.eye(4))
+    assert window.reset() == [] and window.fill == 0
+
+
+@pytest.mark.parametrize("xyz", [
+    np.zeros((5, 2), np.float32), np.zeros((5, 4), np.float32), np.zeros(5, np.float32),
+    np.zeros((5, 3), np.int32), np.array([[0, 0, np.nan]], np.float32),
+    np.array([[np.inf, 0, 0]], np.float64), np.array([[1e39, 0, 0]], np.float64),
+])
+def test_bad_points_raise_scan_error(xyz: np.ndarray) -> None:
+    window = MotionWindow(MotionConfig())
+    with pytest.raises(ScanError):
+        window.push(xyz, np.eye(4))
+    assert window.fill == 0
+
+
+@pytest.mark.parametrize("pose", [
+    np.eye(3), np.diag([2.0, 2.0, 2.0, 1.0]), np.full((4, 4), np.nan),
+    np.vstack([np.eye(4)[:3], [0, 0, 1, 1]]), np.diag([1.0, 1.0, -1.0, 1.0]),
+])
+def test_bad_pose_raises_pose_error(pose: np.ndarray) -> None:
+    window = MotionWindow(MotionConfig())
+    with pytest.raises(PoseError):
+        window.push(np.zeros((3, 3), np.float32), pose)
+    assert window.fill == 0
+
+
+def test_network_features_need_the_grid() -> None:
+    with pytest.raises(ConfigError, match="grid"):
+        MotionWindow(MotionConfig(feature_grid="network"))
+
+
+def test_points_are_copied_on_push() -> None:
+    frames = [(xyz, pose) for xyz, pose, _ in street(frames=9, seed=5)]
+    want = run(frames)
+    window = MotionWindow(MotionConfig())
+    outs = []
+    for i, (xyz, pose) in enumerate(frames):
+        buffer = np.asfortranarray(xyz)         # a layout whose transpose is a view
+        outs += window.push(buffer, pose, i)
+        buffer[:] = 0
+    outs += window.flush()
+    for got, expected in zip(outs, want, strict=True):
+        np.testing.assert_array_equal(got.channels, expected)

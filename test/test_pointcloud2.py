@@ -1,0 +1,473 @@
+"""PointCloud2 codec: layouts, round trips through both message factories, errors, real data."""
+
+from __future__ import annotations
+
+import re
+import subprocess
+import sys
+from pathlib import Path
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+from rosbags.typesys import Stores, get_typestore
+
+from motionbev_core.errors import CloudFormatError
+from motionbev_core.pointcloud2 import (
+    FieldSpec,
+    decode,
+    encode,
+    rosbags_factory,
+    split_records,
+    stamp_to_ns,
+    to_scan,
+    valid_xyz,
+)
+
+SHARED = Path(__file__).resolve().parents[1].parent / "shared"
+OUSTER_MCAP = SHARED / "data" / "pointcloudset-ouster-os1-mcap" / "test.mcap"
+
+ROS2 = get_typestore(Stores.ROS2_JAZZY)
+ROS1 = get_typestore(Stores.ROS1_NOETIC)
+CODES = {"i1": 1, "u1": 2, "i2": 3, "u2": 4, "i4": 5, "u4": 6, "f4": 7, "f8": 8}
+STAMP_NS = 1_700_000_123_456_789_012
+
+
+# --- helpers ----------------------------------------------------------------------------------
+
+def layout(spec: list[tuple[str, str, int, int]], point_step: int, big: bool = False) -> np.dtype:
+    """dtype from (name, code, offset, count) tuples."""
+    order = ">" if big else "<"
+    return np.dtype({
+        "names": [s[0] for s in spec],
+        "formats": [np.dtype(order + s[1]) if s[3] == 1 else (order + s[1], (s[3],))
+                    for s in spec],
+        "offsets": [s[2] for s in spec],
+        "itemsize": point_step,
+    })
+
+
+def random_records(dtype: np.dtype, n: int, seed: int = 0) -> np.ndarray:
+    """Random field values; padding bytes are garbage (0xAB) so they cannot be mistaken."""
+    rng = np.random.default_rng(seed)
+    raw = np.full(n * dtype.itemsize, 0xAB, dtype=np.uint8)
+    rec = raw.view(dtype)
+    for name in dtype.names:
+        fdt = dtype.fields[name][0]
+        shape = (n, *fdt.shape)
+        if fdt.base.kind == "f":
+            rec[name] = rng.uniform(-50, 50, shape)
+        else:
+            info = np.iinfo(fdt.base)
+            rec[name] = rng.integers(info.min, info.max, shape, endpoint=True)
+    return rec
+
+
+def ros2_header(stamp_ns: int = STAMP_NS, frame_id: str = "lidar", store=ROS2):
+    sec, nanosec = divmod(stamp_ns, 1_000_000_000)
+    time = store.types["builtin_interfaces/msg/Time"](sec=sec, nanosec=nanosec)
+    extra = {"seq": 7} if store is ROS1 else {}
+    return store.types["std_msgs/msg/Header"](stamp=time, frame_id=frame_id, **extra)
+
+
+def specs_of(spec: list[tuple[str, str, int, int]]) -> list[FieldSpec]:
+    return [FieldSpec(name, offset, CODES[code], count) for name, code, offset, count in spec]
+
+
+def make_cloud(spec, rows: np.ndarray, *, row_step: int | None = None, big: bool = False,
+               factory=None, header=None):
+    """Message holding ``rows`` ([H, W] structured) with optional row padding (0xCD bytes)."""
+    height, width = rows.shape
+    point_step = rows.dtype.itemsize
+    row_step = row_step or width * point_step
+    data = np.full((height, row_step), 0xCD, dtype=np.uint8)
+    data[:, : width * point_step] = rows.view(np.uint8).reshape(height, width * point_step)
+    data = data.reshape(-1)
+    data.flags.writeable = False  # rosbags hands out read-only arrays
+    return (factory or rosbags_factory(ROS2))(
+        header=header or ros2_header(), height=height, width=width, fields=specs_of(spec),
+        is_bigendian=big, point_step=point_step, row_step=row_step, data=data, is_dense=False,
+    )
+
+
+def bits(values: np.ndarray) -> np.ndarray:
+    """Values as native little-endian raw bytes, for bit-exact comparison (NaN-safe)."""
+    arr = np.ascontiguousarray(values, dtype=values.dtype.newbyteorder("<"))
+    return arr.view(np.uint8)
+
+
+def rclpy_factory():
+    from motionbev_ros.cloud_factory import rclpy_cloud
+
+    return rclpy_cloud
+
+
+XYZI = [("x", "f4", 0, 1), ("y", "f4", 4, 1), ("z", "f4", 8, 1), ("intensity", "f4", 16, 1),
+        ("ring", "u2", 20, 1)]                      # 4 bytes padding after z, 10 at the end
+LIVOX = [("x", "f4", 0, 1), ("y", "f4", 4, 1), ("z", "f4", 8, 1), ("intensity", "f4", 12, 1),
+         ("tag", "u1", 16, 1), ("line", "u1", 17, 1), ("timestamp", "f8", 18, 1)]
+
+
+# --- decode -----------------------------------------------------------------------------------
+
+def test_padding_between_fields_and_at_end_is_a_zero_copy_view():
+    dtype = layout(XYZI, 32)
+    rec = random_records(dtype, 50)
+    msg = make_cloud(XYZI, rec.reshape(1, -1))
+    cloud = decode(msg)
+    assert cloud.records.dtype.names == ("x", "y", "z", "intensity", "ring")
+    assert np.shares_memory(cloud.records, msg.data)
+    for name in dtype.names:
+        np.testing.assert_array_equal(cloud.records[name], rec[name])
+    np.testing.assert_array_equal(cloud.xyz, np.stack([rec["x"], rec["y"], rec["z"]], axis=1))
+    assert cloud.xyz.dtype == np.float32 and cloud.xyz.flags.c_contiguous
+    np.testing.assert_array_equal(cloud.intensity, rec["intensity"])
+    assert cloud.time is None
+    assert cloud.valid.all()
+
+
+def test_row_padding_flattens_row_major_and_skips_pad_bytes():
+    dtype = layout(XYZI, 24)
+    rec = random_records(dtype, 12).reshape(3, 4)
+    msg = make_cloud(XYZI, rec, row_step=4 * 24 + 8)
+    cloud = decode(msg)
+    assert len(cloud) == 12 and (cloud.height, cloud.width) == (3, 4)
+    for name in dtype.names:
+        np.testing.assert_array_equal(cloud.records[name], rec.reshape(-1)[name])
+
+
+def test_organized_cloud_with_nan_and_zero_points():
+    dtype = layout(XYZI, 24)
+    rec = random_records(dtype, 2 * 6).reshape(2, 6)
+    rec["x"][0, 1] = np.nan
+    rec["z"][1, 2] = np.inf
+    for axis in "xyz":
+        rec[axis][1, 4] = 0.0                      # a driver's "no return"
+    rec["x"][0, 5], rec["y"][0, 5], rec["z"][0, 5] = 0.0, 0.0, 1.0   # a real point on an axis
+    msg = make_cloud(XYZI, rec)
+    cloud = decode(msg)
+    expected = np.ones(12, dtype=bool)
+    expected[[1, 8, 10]] = False
+    np.testing.assert_array_equal(cloud.valid, expected)
+    scan = to_scan(msg)
+    assert np.isnan(scan.xyz[~expected]).all() and np.isfinite(scan.xyz[expected]).all()
+    assert scan.fields["x"][10] == 0.0             # the records keep the raw values
+    assert scan.stamp_ns == STAMP_NS and scan.frame_id == "lidar" and scan.header is msg.header
+    np.testing.assert_array_equal(scan.intensity, rec.reshape(-1)["intensity"])
+    assert to_scan(msg, stamp_ns=5).stamp_ns == 5
+
+
+def test_count_greater_than_one_is_a_subarray():
+    spec = [("x", "f4", 0, 1), ("y", "f4", 4, 1), ("z", "f4", 8, 1), ("rgb", "u1", 12, 3),
+            ("normal", "f4", 16, 3)]
+    rec = random_records(layout(spec, 28), 9)
+    cloud = decode(make_cloud(spec, rec.reshape(1, -1)))
+    assert cloud.records["rgb"].shape == (9, 3) and cloud.records["normal"].shape == (9, 3)
+    np.testing.assert_array_equal(cloud.records["normal"], rec["normal"])
+
+
+def test_livox_packed_unaligned_float64_timestamp():
+    dtype = layout(LIVOX, 26)
+    assert dtype.fields["timestamp"][1] == 18
+    rec = random_records(dtype, 40)
+    start = 1.7e18
+    rec["timestamp"] = start + np.linspace(0.0, 1e8, 40)   # absolute float64 ns, 0.1 s sweep
+    cloud = decode(make_cloud(LIVOX, rec.reshape(1, -1)))
+    np.testing.assert_array_equal(cloud.records["timestamp"], rec["timestamp"])
+    np.testing.assert_allclose(cloud.time, np.linspace(0.0, 0.1, 40), atol=1e-6)
+
+
+def test_big_endian_cloud():
+    dtype = layout(XYZI, 24, big=True)
+    rec = random_records(dtype, 20)
+    cloud = decode(make_cloud(XYZI, rec.reshape(1, -1), big=True))
+    assert cloud.records.dtype["x"].byteorder == ">"
+    np.testing.assert_array_equal(cloud.xyz[:, 2], rec["z"].astype(np.float32))
+    np.testing.assert_array_equal(cloud.records["ring"], rec["ring"])
+
+
+@pytest.mark.parametrize(
+    ("code", "values", "expected"),
+    [
+        ("u4", np.array([5_000_000, 105_000_000, 55_000_000]), [0.0, 0.1, 0.05]),      # Ouster ns
+        ("f4", np.array([-0.1, 0.0, -0.05]), [0.0, 0.1, 0.05]),                    # Velodyne s
+        ("f8", 1.7e9 + np.array([0.0, 0.1, 0.05]), [0.0, 0.1, 0.05]),              # absolute s
+    ],
+)
+def test_time_field_is_seconds_since_the_earliest_point(code, values, expected):
+    spec = [("x", "f4", 0, 1), ("y", "f4", 4, 1), ("z", "f4", 8, 1), ("t", code, 12, 1)]
+    rec = random_records(layout(spec, 20), 3)
+    rec["t"] = values
+    cloud = decode(make_cloud(spec, rec.reshape(1, -1)))
+    assert cloud.time.dtype == np.float64
+    np.testing.assert_allclose(cloud.time, expected, atol=1e-6)
+
+
+def test_rclpy_message_decodes_and_is_never_written():
+    dtype = layout(XYZI, 24)
+    rec = random_records(dtype, 30)
+    msg = make_cloud(XYZI, rec.reshape(1, -1), factory=rclpy_factory())
+    before = bytes(msg.data)
+    cloud = decode(msg)
+    np.testing.assert_array_equal(cloud.records["ring"], rec["ring"])
+    assert not cloud.records.flags.writeable
+    with pytest.raises(ValueError):
+        cloud.records["x"][0] = 1.0
+    to_scan(msg).xyz[:] = 0.0
+    encode(cloud.records, {"label": np.zeros(30, np.uint8)}, msg.header, rosbags_factory(ROS2))
+    assert bytes(msg.data) == before
+
+
+def test_data_as_bytes_and_list_are_accepted():
+    dtype = layout(XYZI, 24)
+    rec = random_records(dtype, 4)
+    msg = make_cloud(XYZI, rec.reshape(1, -1))
+    for data in (bytes(msg.data), list(bytes(msg.data))):
+        other = SimpleNamespace(**{k: getattr(msg, k) for k in (
+            "header", "height", "width", "fields", "is_bigendian", "point_step", "row_step")},
+            data=data)
+        np.testing.assert_array_equal(decode(other).records["x"], rec["x"])
+
+
+def test_empty_cloud():
+    msg = make_cloud(XYZI, np.zeros((0, 0), dtype=layout(XYZI, 24)))
+    cloud = decode(msg)
+    assert len(cloud) == 0 and cloud.xyz.shape == (0, 3) and cloud.valid.shape == (0,)
+    out = decode(encode(cloud.records, {"label": np.zeros(0, np.uint8)}, msg.header,
+                        rosbags_factory(ROS2)))
+    assert len(out) == 0 and "label" in out.records.dtype.names
+
+
+# --- errors -----------------------------------------------------------------------------------
+
+def _broken(**changes):
+    msg = make_cloud(XYZI, random_records(layout(XYZI, 24), 4).reshape(2, 2))
+    base = {k: getattr(msg, k) for k in (
+        "header", "height", "width", "fields", "is_bigendian", "point_step", "row_step", "data")}
+    base.update(changes)
+    return SimpleNamespace(**base)
+
+
+def _field(name, offset, datatype, count=1):
+    return SimpleNamespace(name=name, offset=offset, datatype=datatype, count=count)
+
+
+XYZ_FIELDS = [_field("x", 0, 7), _field("y", 4, 7), _field("z", 8, 7)]
+
+
+@pytest.mark.parametrize(
+    ("changes", "message"),
+    [
+        ({"fields": XYZ_FIELDS[:2]}, "no 'z' field"),
+        ({"fields": [*XYZ_FIELDS, _field("range", 22, 6)]}, "does not fit in point_step 24"),
+        ({"fields": [*XYZ_FIELDS, _field("n", 12, 7, 4)]}, "does not fit in point_step 24"),
+        ({"point_step": 0}, "point_step is 0"),
+        ({"point_step": 8}, "does not fit in point_step 8"),
+        ({"data": np.zeros(95, np.uint8)}, "data has 95 bytes"),
+        ({"data": np.zeros(97, np.uint8)}, "data has 97 bytes"),
+        ({"width": 3}, "row_step 48 < width * point_step"),
+        ({"height": 3}, "expected row_step * height"),
+        ({"fields": [*XYZ_FIELDS, _field("q", 12, 9)]}, "unknown datatype 9"),
+        ({"fields": [*XYZ_FIELDS, _field("x", 12, 7)]}, "duplicate field name 'x'"),
+        ({"fields": [*XYZ_FIELDS, _field("q", 12, 7, 0)]}, "count 0"),
+        ({"fields": [_field("x", 0, 3), *XYZ_FIELDS[1:]]}, "x, y, z must be FLOAT32 or FLOAT64"),
+    ],
+)
+def test_malformed_clouds_raise_one_clear_error(changes, message):
+    with pytest.raises(CloudFormatError, match=re.escape(message)):
+        decode(_broken(**changes))
+
+
+def test_not_a_cloud():
+    with pytest.raises(CloudFormatError, match="no 'point_step'"):
+        decode(SimpleNamespace(height=1, width=1))
+
+
+# --- encode -----------------------------------------------------------------------------------
+
+def _labelled(n: int, seed: int = 1):
+    rng = np.random.default_rng(seed)
+    label = rng.choice(np.array([0, 1, 255], dtype=np.uint8), n)
+    prob = np.where(label == 255, np.nan, rng.random(n)).astype(np.float32)
+    return label, prob
+
+
+def _assert_round_trip(cloud, out, label, prob, idx=slice(None)):
+    names = cloud.records.dtype.names
+    assert out.records.dtype.names == (*names, "label", "moving_prob")
+    for name in names:
+        np.testing.assert_array_equal(bits(out.records[name]), bits(cloud.records[name][idx]))
+        assert out.records.dtype.fields[name][1] == cloud.records.dtype.fields[name][1]
+    np.testing.assert_array_equal(out.records["label"], label[idx])
+    np.testing.assert_array_equal(bits(out.records["moving_prob"]), bits(prob[idx]))
+
+
+@pytest.mark.parametrize("factory_name", ["rosbags", "rclpy"])
+@pytest.mark.parametrize(
+    ("spec", "point_step", "big", "row_pad"),
+    [(XYZI, 32, False, 0), (XYZI, 24, True, 4), (LIVOX, 26, False, 0), (LIVOX, 26, True, 2)],
+)
+def test_round_trip_is_bit_exact(factory_name, spec, point_step, big, row_pad):
+    rec = random_records(layout(spec, point_step, big), 3 * 7).reshape(3, 7)
+    rec["x"][1, 2] = np.nan
+    msg = make_cloud(spec, rec, big=big, row_step=7 * point_step + row_pad)
+    cloud = decode(msg)
+    label, prob = _labelled(len(cloud))
+    factory = rosbags_factory(ROS2) if factory_name == "rosbags" else rclpy_factory()
+    out_msg = encode(cloud.records, {"label": label, "moving_prob": prob}, msg.header, factory)
+    assert (out_msg.height, out_msg.width, out_msg.is_bigendian) == (1, 21, False)
+    assert out_msg.is_dense is False
+    assert stamp_to_ns(out_msg.header.stamp) == STAMP_NS and out_msg.header.frame_id == "lidar"
+    out = decode(out_msg)
+    _assert_round_trip(cloud, out, label, prob)
+    # subsets keep input order and every field
+    idx = np.array([0, 3, 4, 20])
+    sub = decode(encode(cloud.records[idx], {"label": label[idx], "moving_prob": prob[idx]},
+                        msg.header, factory))
+    _assert_round_trip(cloud, sub, label, prob, idx)
+
+
+def test_appended_field_offsets_and_point_step():
+    for spec, point_step, label_at, prob_at, out_step in (
+        (XYZI, 32, 32, 36, 40), (LIVOX, 26, 26, 28, 32), (XYZI, 23, 23, 24, 28),
+    ):
+        cloud = decode(make_cloud(spec, random_records(layout(spec, point_step), 5)[None]))
+        label, prob = _labelled(5)
+        out = encode(cloud.records, {"label": label, "moving_prob": prob}, ros2_header(),
+                     rosbags_factory(ROS2))
+        offsets = {f.name: (f.offset, f.datatype, f.count) for f in out.fields}
+        assert offsets["label"] == (label_at, 2, 1) and offsets["moving_prob"] == (prob_at, 7, 1)
+        assert out.point_step == out_step and out.row_step == 5 * out_step
+        assert len(out.data) == 5 * out_step
+
+
+def test_is_dense_and_count_extra():
+    rec = random_records(layout(XYZI, 24), 6)
+    out = encode(rec, {"feat": np.ones((6, 2), np.float64)}, ros2_header(), rosbags_factory(ROS2))
+    assert out.is_dense is True
+    assert [(f.name, f.offset, f.datatype, f.count) for f in out.fields][-1] == ("feat", 24, 8, 2)
+    np.testing.assert_array_equal(decode(out).records["feat"], np.ones((6, 2)))
+    rec["y"][3] = np.inf
+    assert encode(rec, {}, ros2_header(), rosbags_factory(ROS2)).is_dense is False
+
+
+@pytest.mark.parametrize(
+    ("extra", "message"),
+    [
+        ({"ring": np.zeros(6, np.uint8)}, "already exists"),
+        ({"label": np.zeros(5, np.uint8)}, "has shape"),
+        ({"label": np.zeros(6, np.int64)}, "cannot carry"),
+        ({"label": np.zeros(6, bool)}, "cannot carry"),
+    ],
+)
+def test_encode_errors(extra, message):
+    rec = random_records(layout(XYZI, 24), 6)
+    with pytest.raises(CloudFormatError, match=message):
+        encode(rec, extra, ros2_header(), rosbags_factory(ROS2))
+
+
+def test_serialized_messages_round_trip_and_agree_across_libraries():
+    from rclpy.serialization import deserialize_message, serialize_message
+    from sensor_msgs.msg import PointCloud2
+
+    cloud = decode(make_cloud(LIVOX, random_records(layout(LIVOX, 26), 11)[None]))
+    label, prob = _labelled(11)
+    extra = {"label": label, "moving_prob": prob}
+    bag_msg = encode(cloud.records, extra, ros2_header(), rosbags_factory(ROS2))
+    ros_msg = encode(cloud.records, extra, ros2_header(), rclpy_factory())
+    bag_cdr = bytes(ROS2.serialize_cdr(bag_msg, "sensor_msgs/msg/PointCloud2"))
+    ros_cdr = bytes(serialize_message(ros_msg))
+    assert len(bag_cdr) == len(ros_cdr)  # CDR alignment padding bytes may differ
+    for msg in (ROS2.deserialize_cdr(ros_cdr, "sensor_msgs/msg/PointCloud2"),
+                deserialize_message(bag_cdr, PointCloud2)):
+        assert stamp_to_ns(msg.header.stamp) == STAMP_NS and msg.is_dense == bag_msg.is_dense
+        _assert_round_trip(cloud, decode(msg), label, prob)
+
+
+def test_rosbags_ros1_factory_and_header_conversion():
+    ros1_header = ros2_header(store=ROS1)
+    cloud = decode(make_cloud(XYZI, random_records(layout(XYZI, 24), 3)[None],
+                              header=ros1_header))
+    ros1_msg = encode(cloud.records, {}, ros1_header, rosbags_factory(ROS1))
+    assert ros1_msg.header.seq == 7
+    raw = ROS1.serialize_ros1(ros1_msg, "sensor_msgs/msg/PointCloud2")
+    back = ROS1.deserialize_ros1(raw, "sensor_msgs/msg/PointCloud2")
+    np.testing.assert_array_equal(bits(decode(back).records["x"]), bits(cloud.records["x"]))
+    ros2_msg = encode(cloud.records, {}, ros1_header, rosbags_factory(ROS2))  # ROS 1 -> ROS 2
+    assert stamp_to_ns(ros2_msg.header.stamp) == STAMP_NS
+    assert not hasattr(ros2_msg.header, "seq")
+
+
+def test_stamp_to_ns_ros1_style():
+    assert stamp_to_ns(SimpleNamespace(secs=3, nsecs=4)) == 3_000_000_004
+    assert stamp_to_ns(SimpleNamespace(sec=3, nanosec=4)) == 3_000_000_004
+    with pytest.raises(CloudFormatError):
+        stamp_to_ns(SimpleNamespace(seconds=3))
+
+
+# --- split ------------------------------------------------------------------------------------
+
+@pytest.mark.parametrize("include", [True, False])
+def test_split_records_follows_the_label_conventions(include):
+    rec = random_records(layout(XYZI, 24), 300, seed=3)
+    rec["x"][::7] = np.nan
+    for axis in "xyz":
+        rec[axis][::11] = 0.0
+    label, _ = _labelled(300, seed=4)
+    valid = valid_xyz(np.stack([rec["x"], rec["y"], rec["z"]], 1))
+    moving, static = split_records(rec, label, include)
+    assert np.intersect1d(moving, static).size == 0
+    assert np.all(np.diff(moving) > 0) and np.all(np.diff(static) > 0)
+    assert valid[moving].all() and valid[static].all()
+    np.testing.assert_array_equal(moving, np.flatnonzero(valid & (label == 1)))
+    expected_static = (label == 0) | (include & (label == 255))
+    np.testing.assert_array_equal(static, np.flatnonzero(valid & expected_static))
+    if include:  # no valid point is missing from both
+        assert len(moving) + len(static) == valid.sum()
+
+
+def test_split_records_rejects_bad_labels():
+    rec = random_records(layout(XYZI, 24), 4)
+    with pytest.raises(CloudFormatError, match="outside"):
+        split_records(rec, np.array([0, 1, 2, 255], np.uint8))
+    with pytest.raises(CloudFormatError, match="shape"):
+        split_records(rec, np.zeros(3, np.uint8))
+
+
+def test_core_never_imports_rclpy():
+    code = ("import sys, motionbev_core.pointcloud2, motionbev_core.odometry; "
+            "sys.exit('rclpy' in sys.modules)")
+    root = Path(__file__).resolve().parents[1]
+    assert subprocess.run([sys.executable, "-c", code], cwd=root).returncode == 0
+
+
+# --- real data --------------------------------------------------------------------------------
+
+@pytest.mark.skipif(not OUSTER_MCAP.exists(), reason="shared Ouster MCAP not present")
+def test_real_ouster_mcap_ros1_clouds():
+    from mcap.reader import make_reader
+
+    with OUSTER_MCAP.open("rb") as f:
+        raws = [m.data for _, _, m in make_reader(f).iter_messages(
+            topics=["/os1_cloud_node/points"])]
+    assert len(raws) == 2
+    names = ("x", "y", "z", "intensity", "t", "reflectivity", "ring", "noise", "range")
+    for raw in raws:
+        msg = ROS1.deserialize_ros1(raw, "sensor_msgs/msg/PointCloud2")
+        cloud = decode(msg)
+        assert len(cloud) == 131072 and cloud.records.dtype.names == names
+        assert np.shares_memory(cloud.records, msg.data)
+        assert 0 < cloud.valid.sum() < len(cloud)          # zeros/NaNs are no-returns
+        assert np.isfinite(cloud.xyz[cloud.valid]).all()
+        assert 0.0 <= cloud.time.min() and cloud.time.max() < 0.2   # a 10 Hz sweep, in s
+        np.testing.assert_array_equal(cloud.intensity, cloud.records["intensity"])
+        label, prob = _labelled(len(cloud))
+        label[~cloud.valid] = 255
+        out_msg = encode(cloud.records, {"label": label, "moving_prob": prob}, msg.header,
+                         rosbags_factory(ROS2))
+        assert out_msg.header.frame_id == "os1_lidar"
+        assert out_msg.is_dense == bool(np.isfinite(cloud.xyz).all())
+        _assert_round_trip(cloud, decode(out_msg), label, prob)
+        scan = to_scan(msg)
+        assert scan.stamp_ns == stamp_to_ns(msg.header.stamp)
+        assert scan.finite.sum() == cloud.valid.sum()

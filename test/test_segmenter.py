@@ -1,0 +1,128 @@
+"""Segmenter on a synthetic street: ordering, stamps, lengths, unknowns, resets, errors."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+from scenes import street
+
+from motionbev_core.config import MotionBEVConfig
+from motionbev_core.errors import ModelConfigError, PoseError
+from motionbev_core.model.arch import get_preset
+from motionbev_core.model.modelfile import export_model
+from motionbev_core.model.network import MotionBEVNet
+from motionbev_core.scan import LABEL_UNKNOWN, Scan
+from motionbev_core.segmenter import Segmenter
+
+
+def _model_file(tmp_path, mode: str, mask: bool = True) -> tuple[str, MotionBEVConfig]:
+    cfg = MotionBEVConfig().with_overrides(motion={"mode": mode},
+                                           grid={"mask_out_of_grid": mask})
+    arch = get_preset("motionbev-lite").replace(motion_channels=cfg.motion.channels)
+    cfg = cfg.with_overrides(grid=dict(zip(("rho_bins", "phi_bins", "z_bins"), arch.grid_size,
+                                           strict=True)))
+    torch.manual_seed(0)
+    net = MotionBEVNet(arch).eval()
+    path = tmp_path / f"{mode}.pt"
+    export_model(net, arch, cfg, path, provenance={"test": "random init"})
+    return str(path), cfg
+
+
+@pytest.fixture(scope="module")
+def frames():
+    return street(frames=11)
+
+
+@pytest.fixture(scope="module", params=["delayed", "no_delay"])
+def segmenter(request, tmp_path_factory):
+    path, cfg = _model_file(tmp_path_factory.mktemp("m"), request.param)
+    return Segmenter(MotionBEVConfig().with_overrides(motion={"mode": request.param}), path)
+
+
+def _run(seg: Segmenter, frames) -> tuple[list, list[int]]:
+    results, returned_at = [], []
+    for k, f in enumerate(frames):
+        out = seg.push(f.scan)
+        results += out
+        returned_at += [k] * len(out)
+    results += seg.flush()
+    return results, returned_at
+
+
+def test_one_result_per_frame_in_order(segmenter, frames):
+    results, returned_at = _run(segmenter, frames)
+    assert [r.scan.stamp_ns for r in results] == [f.scan.stamp_ns for f in frames]
+    assert all(r.scan is f.scan for r, f in zip(results, frames, strict=True))
+    if segmenter.cfg.motion.mode == "delayed":
+        # frame t comes back when frame t+7 arrives; the last 7 at flush
+        assert returned_at == list(range(7, len(frames)))
+    else:
+        assert returned_at == list(range(len(frames)))
+    for r in results:
+        assert r.label.shape == (len(r.scan),) and r.label.dtype == np.uint8
+        assert r.moving_prob.shape == (len(r.scan),) and r.moving_prob.dtype == np.float32
+        assert set(np.unique(r.label)) <= {0, 1}
+        assert np.all((r.moving_prob >= 0) & (r.moving_prob <= 1))
+        assert (r.moving_prob > 0.5).sum() == (r.label == 1).sum()
+        assert {"features", "preprocess", "network", "total"} <= set(r.timings_ms)
+
+
+def test_unknown_points_are_255(segmenter, frames):
+    segmenter.reset()
+    scan = frames[0].scan
+    xyz = scan.xyz.copy()
+    xyz[:5] = np.nan
+    xyz[5] = [np.inf, 0, 0]
+    xyz[6] = [80.0, 0.0, 0.0]  # finite but outside the grid (rho_max 50.15)
+    bad = Scan(xyz=xyz, stamp_ns=scan.stamp_ns + 10**9 * 3600, pose=scan.pose)
+    results = segmenter.push(bad) + segmenter.flush()
+    (res,) = [r for r in results if r.scan is bad]
+    assert (res.label[:7] == LABEL_UNKNOWN).all() and np.isnan(res.moving_prob[:7]).all()
+    assert (res.label[7:] != LABEL_UNKNOWN).all()
+    static = res.static_mask(include_out_of_range=True)
+    assert static[6] and not static[:6].any()
+    assert not res.static_mask(include_out_of_range=False)[6]
+    assert not (static & res.moving_mask).any()
+
+
+def test_time_jump_and_backwards_stamp_reset_the_window(segmenter, frames):
+    segmenter.flush()
+    before = segmenter.resets
+    for f in frames[:3]:
+        segmenter.push(f.scan)
+    late = Scan(xyz=frames[3].scan.xyz, stamp_ns=frames[2].scan.stamp_ns - 1,
+                pose=frames[3].scan.pose)
+    out = segmenter.push(late)
+    assert segmenter.resets == before + 1
+    if segmenter.cfg.motion.mode == "delayed":
+        assert [r.scan for r in out] == [f.scan for f in frames[:3]]
+    assert segmenter.window_fill == 1
+    segmenter.flush()
+
+
+def test_scan_without_pose_is_rejected(segmenter, frames):
+    with pytest.raises(PoseError):
+        segmenter.push(Scan(xyz=frames[0].scan.xyz, stamp_ns=1))
+
+
+def test_empty_and_all_nan_scans_are_labelled(segmenter, frames):
+    segmenter.flush()
+    pose = frames[0].scan.pose
+    empty = Scan(xyz=np.zeros((0, 3), np.float32), stamp_ns=10, pose=pose)
+    nan = Scan(xyz=np.full((4, 3), np.nan, np.float32), stamp_ns=20, pose=pose)
+    results = segmenter.push(empty) + segmenter.push(nan) + segmenter.flush()
+    assert [len(r.label) for r in results] == [0, 4]
+    assert (results[1].label == LABEL_UNKNOWN).all()
+
+
+def test_model_for_other_mode_is_refused(tmp_path):
+    path, _ = _model_file(tmp_path, "delayed")
+    with pytest.raises(ModelConfigError, match="mode"):
+        Segmenter(MotionBEVConfig().with_overrides(motion={"mode": "no_delay"}), path)
+
+
+def test_grid_resolution_follows_the_model(segmenter):
+    arch = segmenter.model.arch
+    assert segmenter.cfg.grid.size == tuple(arch.grid_size)
+    assert segmenter.cfg.grid.mask_out_of_grid

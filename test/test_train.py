@@ -1,0 +1,376 @@
+"""Training pipeline: targets, weights, augmentation, Lovasz loss, cache, the loop, resume, DDP."""
+
+from __future__ import annotations
+
+import csv
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+import yaml
+from scenes import street
+from test_baseline import write_street_sequence
+
+from motionbev_core.datasets.semantickitti import (
+    MOS_IGNORE,
+    MOS_MOVING,
+    MOS_STATIC,
+    write_sequence,
+)
+from motionbev_core.errors import CheckpointError, ConfigError, DatasetError
+from motionbev_core.grid import PolarGrid
+from motionbev_core.model.modelfile import load_model
+from motionbev_core.training import data as data_module
+from motionbev_core.training import load_train_config, train, train_config_from_dict
+from motionbev_core.training.augment import RigidAugment, sample_augment
+from motionbev_core.training.config import AugmentConfig
+from motionbev_core.training.data import FrameData, FrameRef, MosDataset, compute_sequence
+from motionbev_core.training.distributed import init_distributed
+from motionbev_core.training.loop import lr_at
+from motionbev_core.training.losses import lovasz_softmax
+from motionbev_core.training.targets import IGNORE, inverse_sqrt_weights, voxel_targets
+
+ROOT = Path(__file__).resolve().parents[1]
+TINY_ARCH = {"preset": "motionbev-lite",
+             "overrides": {"grid_size": [32, 32, 8], "width": 4, "pointnet_dims": [8, 16],
+                           "compression": 8}}
+
+
+def tiny_config(train_dirs: list[Path], val_dirs: list[Path], **extra) -> dict:
+    cfg = {"data": {"train": [str(d) for d in train_dirs], "val": [str(d) for d in val_dirs]},
+           "runtime": {"preset": "hdl64"}, "arch": TINY_ARCH,
+           "optim": {"lr": 0.05, "warmup_iterations": 0}, "augment": {"enabled": False},
+           "epochs": 1, "batch_size": 1, "num_threads": 1, "log_every": 1, "seed": 7,
+           "output_dir": "run"}
+    cfg.update(extra)
+    return cfg
+
+
+def load_train_config_default():
+    """A config with the hdl64 runtime and the default (lite) architecture."""
+    return train_config_from_dict({"data": {"train": ["x"]}, "runtime": {"preset": "hdl64"}},
+                                  Path("/tmp"))
+
+
+@pytest.fixture(scope="module")
+def street_seq(tmp_path_factory) -> Path:
+    return write_street_sequence(tmp_path_factory.mktemp("kitti") / "00", street(frames=10))
+
+
+# ---------------------------------------------------------------- targets and weights
+
+
+def test_voxel_majority_vote_ignores_unlabelled_and_ties_go_to_moving():
+    s, m, i = MOS_STATIC, MOS_MOVING, MOS_IGNORE
+    keys = np.array([5, 5, 5, 2, 2, 9, 7, 7, 7, 7, 3, 3])
+    mos = np.array([m, m, s, s, i, i, m, s, i, i, s, s], dtype=np.uint8)
+    vt = voxel_targets(keys, mos)
+    # voxels in key order 2, 3, 5, 7, 9: static; static; 2 moving vs 1 static; tie; only ignored
+    assert vt.target.tolist() == [0, 0, 1, 1, IGNORE]
+    assert vt.representative.tolist() == [3, 10, 0, 6, 5]
+    assert vt.point_target.tolist() == [1, 1, 1, 0, 0, IGNORE, 1, 1, 1, 1, 0, 0]
+    assert vt.class_counts().tolist() == [2, 2]
+
+
+def test_class_weights_are_inverse_sqrt_frequency_with_mean_one():
+    w = inverse_sqrt_weights(np.array([900, 100]))
+    assert w[1] / w[0] == pytest.approx(3.0)
+    assert w.mean() == pytest.approx(1.0)
+    with pytest.raises(DatasetError, match="no moving"):
+        inverse_sqrt_weights(np.array([10, 0]))
+
+
+def test_learning_rate_warms_up_linearly_then_decays_per_epoch():
+    cfg = train_config_from_dict(
+        {"data": {"train": ["x"]}, "optim": {"lr": 0.1, "warmup_iterations": 10, "gamma": 0.5}},
+        Path("/tmp")).optim
+    assert lr_at(cfg, 0, 0) == pytest.approx(0.01)
+    assert lr_at(cfg, 9, 0) == pytest.approx(0.1)
+    assert lr_at(cfg, 40, 2) == pytest.approx(0.025)
+
+
+# ---------------------------------------------------------------- Lovasz-softmax
+
+
+def _jaccard_loss(mispredicted: set[int], fg: set[int]) -> float:
+    return len(mispredicted) / len(fg | mispredicted) if mispredicted else 0.0
+
+
+def _lovasz_by_definition(probs: np.ndarray, labels: np.ndarray) -> float:
+    """Mean over present classes of the integral over t of Delta_J({i: m_i >= t})."""
+    losses = []
+    for c in range(probs.shape[1]):
+        fg = set(np.flatnonzero(labels == c).tolist())
+        if not fg:
+            continue
+        m = np.abs((labels == c) - probs[:, c])
+        levels = np.sort(np.unique(m[m > 0]))[::-1]
+        total, below = 0.0, np.append(levels[1:], 0.0)
+        for v, lower in zip(levels, below, strict=True):
+            total += (v - lower) * _jaccard_loss(set(np.flatnonzero(m >= v).tolist()), fg)
+        losses.append(total)
+    return float(np.mean(losses))
+
+
+def test_lovasz_is_zero_for_a_perfect_prediction():
+    labels = torch.tensor([0, 1, 1, 0, 1])
+    probs = torch.nn.functional.one_hot(labels, 2).float()
+    assert lovasz_softmax(probs, labels).item() == 0.0
+
+
+def test_lovasz_of_hard_predictions_is_one_minus_mean_iou():
+    labels = np.array([0, 0, 1, 1, 1, 0, 1])
+    pred = np.array([0, 1, 1, 0, 1, 0, 0])
+    ious = [((pred == c) & (labels == c)).sum() / ((pred == c) | (labels == c)).sum()
+            for c in (0, 1)]
+    probs = torch.nn.functional.one_hot(torch.from_numpy(pred), 2).float()
+    loss = lovasz_softmax(probs, torch.from_numpy(labels)).item()
+    assert loss == pytest.approx(1.0 - np.mean(ious))
+
+
+def test_lovasz_matches_the_lovasz_extension_by_definition():
+    rng = np.random.default_rng(0)
+    for n in (1, 4, 9):
+        labels = rng.integers(0, 2, n)
+        p1 = rng.random(n)
+        probs = np.stack([1 - p1, p1], axis=1)
+        got = lovasz_softmax(torch.from_numpy(probs), torch.from_numpy(labels)).item()
+        assert got == pytest.approx(_lovasz_by_definition(probs, labels), abs=1e-12)
+
+
+def test_lovasz_gradient_matches_finite_differences():
+    p = torch.tensor([[0.7, 0.3], [0.45, 0.6], [0.2, 0.85], [0.9, 0.15]], dtype=torch.float64,
+                     requires_grad=True)
+    labels = torch.tensor([0, 0, 1, 1])
+    assert torch.autograd.gradcheck(lambda q: lovasz_softmax(q, labels), (p,))
+
+
+# ---------------------------------------------------------------- augmentation
+
+
+def _wrap(a: np.ndarray) -> np.ndarray:
+    return (a + np.pi) % (2 * np.pi) - np.pi
+
+
+@pytest.mark.parametrize(("aug", "phi_of"), [
+    (RigidAugment(theta=0.7), lambda phi: phi + 0.7),
+    (RigidAugment(flip_y=True), lambda phi: -phi),
+    (RigidAugment(flip_x=True), lambda phi: np.pi - phi),
+    (RigidAugment(theta=-2.0, flip_x=True), lambda phi: np.pi - phi - 2.0),
+])
+def test_projection_of_augmented_points_gives_the_transformed_phi(aug, phi_of):
+    rng = np.random.default_rng(1)
+    xyz = rng.uniform(-30, 30, (500, 3)).astype(np.float32)
+    grid = PolarGrid(load_train_config_default().runtime_config().grid)
+    before = grid.project(xyz).features
+    after = grid.project(aug.apply(xyz)).features
+    np.testing.assert_allclose(np.cos(after[:, 4] - _wrap(phi_of(before[:, 4]))), 1.0, atol=1e-6)
+    np.testing.assert_allclose(after[:, 3], before[:, 3], rtol=1e-5)   # rho unchanged
+    np.testing.assert_array_equal(after[:, 5], before[:, 5])           # z unchanged
+
+
+def test_dataset_keeps_motion_and_labels_with_their_augmented_points():
+    rng = np.random.default_rng(2)
+    m = 4000
+    points = np.column_stack([rng.uniform(-60, 60, (m, 2)), rng.uniform(-5, 3, m),
+                              rng.random(m)]).astype(np.float32)
+    labels = rng.choice(np.array([0, 40, 252], dtype=np.uint32), m)
+    motion = np.zeros((m, 8), np.float32)
+    motion[:, 0] = np.arange(m)             # each row says which point it belongs to
+    motion[:, 1] = labels
+    cfg = load_train_config_default()
+    aug = AugmentConfig(translate_std_m=(0.5, 0.5, 0.1), scale_range=(0.9, 1.1))
+    ds = MosDataset([FrameRef("00", "000000", data=FrameData(points, labels, motion))],
+                    cfg.runtime_config(), aug, seed=3)
+    ds.set_epoch(5)
+    sample = ds[0]
+    expected = sample_augment(aug, np.random.default_rng([3, 5, 0])).apply(points[:, :3])
+    assert not np.allclose(expected, points[:, :3])
+    rows = sample.motion[:, 0].astype(np.int64)
+    np.testing.assert_array_equal(rows, np.flatnonzero(sample.keep))
+    np.testing.assert_array_equal(sample.motion[:, 1], labels[rows])
+    np.testing.assert_array_equal(sample.features[:, 6:8], expected[rows, :2])
+    np.testing.assert_allclose(sample.features[:, 4],
+                               np.arctan2(expected[rows, 1], expected[rows, 0]), atol=1e-6)
+    np.testing.assert_array_equal(sample.features[:, 8], points[rows, 3])
+    np.testing.assert_array_equal(sample.xyz, expected)
+    assert 0 < len(rows) < m              # some augmented points leave the grid
+
+
+# ---------------------------------------------------------------- data and cache
+
+
+def _same_frames(a: list[FrameRef], b: list[FrameRef]) -> None:
+    assert [f.name for f in a] == [f.name for f in b]
+    for fa, fb in zip(a, b, strict=True):
+        da, db = fa.load(), fb.load()
+        for field in ("points", "labels", "motion"):
+            np.testing.assert_array_equal(getattr(da, field), getattr(db, field))
+
+
+def test_cache_holds_the_same_frames_and_is_reused(street_seq, tmp_path, monkeypatch):
+    runtime = load_train_config_default().runtime_config()
+    memory = compute_sequence(street_seq, runtime)
+    assert len(memory.frames) == 10 and memory.class_counts[1] > 0
+    assert any(f.load().motion.any() for f in memory.frames)
+    cached = compute_sequence(street_seq, runtime, tmp_path)
+    _same_frames(memory.frames, cached.frames)
+
+    def fail(*args, **kwargs):
+        raise AssertionError("recomputed despite a complete cache entry")
+
+    with monkeypatch.context() as patch:
+        patch.setattr(data_module, "motion_frames", fail)
+        again = compute_sequence(street_seq, runtime, tmp_path)
+    _same_frames(memory.frames, again.frames)
+    np.testing.assert_array_equal(again.class_counts, memory.class_counts)
+    other = runtime.with_overrides(motion={"min_height": 0.5})
+    compute_sequence(street_seq, other, tmp_path)
+    assert len(list(tmp_path.iterdir())) == 2   # a new key for another motion config
+    for folder in tmp_path.iterdir():            # an interrupted entry is recomputed
+        (folder / "meta.json").unlink()
+    _same_frames(memory.frames, compute_sequence(street_seq, runtime, tmp_path).frames)
+
+
+def test_training_needs_labels(tmp_path):
+    frames = street(frames=2)
+    seq = write_sequence(tmp_path / "00", [(f.scan.xyz, None, f.scan.pose) for f in frames],
+                         times=[0.0, 0.1])
+    with pytest.raises(DatasetError, match="labels"):
+        compute_sequence(seq, load_train_config_default().runtime_config())
+
+
+# ---------------------------------------------------------------- config
+
+
+def test_config_resolves_paths_against_the_yaml_folder(tmp_path):
+    path = tmp_path / "cfg" / "train.yaml"
+    path.parent.mkdir()
+    path.write_text(yaml.safe_dump({"data": {"root": "../kitti", "train": ["00", "01"],
+                                             "val": ["08"], "cache_dir": "cache"},
+                                    "output_dir": "out"}))
+    cfg = load_train_config(path)
+    base = path.parent.resolve()
+    assert cfg.data.train == [base.parent / "kitti" / "00", base.parent / "kitti" / "01"]
+    assert cfg.data.val == [base.parent / "kitti" / "08"]
+    assert cfg.data.cache_dir == base / "cache" and cfg.output_dir == base / "out"
+
+
+def test_config_derives_the_runtime_from_the_arch_and_mode():
+    cfg = train_config_from_dict({"data": {"train": ["x"]}, "arch": TINY_ARCH,
+                                  "runtime": {"preset": "vlp16", "motion": {"mode": "no_delay"}}},
+                                 Path("/tmp"))
+    runtime, arch = cfg.runtime_config(), cfg.arch_config()
+    assert runtime.grid.size == arch.grid_size == (32, 32, 8)
+    assert runtime.grid.mask_out_of_grid and runtime.grid.rho_max == 40.0
+    assert arch.motion_channels == 1
+    bad = {"data": {"train": ["x"]}, "runtime": {"motion": {"mode": "no_delay"}},
+           "arch": {"preset": "motionbev", "overrides": {"motion_channels": 8}}}
+    with pytest.raises(ConfigError, match="motion_channels"):
+        train_config_from_dict(bad, Path("/tmp"))
+    with pytest.raises(ConfigError, match="epochs"):
+        train_config_from_dict({"data": {"train": ["x"]}, "epochs": 0}, Path("/tmp"))
+
+
+# ---------------------------------------------------------------- the loop
+
+
+def _read_metrics(path: Path) -> list[dict]:
+    with path.open(newline="") as f:
+        return list(csv.DictReader(f))
+
+
+def test_training_learns_resumes_and_exports_a_loadable_model(street_seq, tmp_path):
+    cfg_path = tmp_path / "train.yaml"
+    cfg_path.write_text(yaml.safe_dump(tiny_config([street_seq], [street_seq])))
+    first = train(cfg_path, progress=False)
+    assert first.iterations == 10 and first.epochs == 1
+    with pytest.raises(ConfigError, match="already holds"):
+        train(cfg_path, progress=False)
+
+    cfg_path.write_text(yaml.safe_dump(tiny_config([street_seq], [street_seq], epochs=3)))
+    summary = train(cfg_path, resume=True, progress=False)
+    assert summary.iterations == 30 and summary.epochs == 3
+
+    rows = _read_metrics(summary.metrics_csv)
+    steps = [r for r in rows if r["kind"] == "train"]
+    assert [int(r["iteration"]) for r in steps] == list(range(1, 31))
+    losses = [float(r["loss"]) for r in steps]
+    assert np.mean(losses[-5:]) < np.mean(losses[:5])
+    epochs = [r for r in rows if r["kind"] == "epoch"]
+    assert [int(r["epoch"]) for r in epochs] == [1, 2, 3]
+    val = [float(r["val_iou"]) for r in epochs]
+    assert summary.best_val_iou == pytest.approx(max(val))
+    assert summary.curve_png.stat().st_size > 0
+
+    cfg = load_train_config(cfg_path)
+    model = load_model(summary.model_path, runtime=cfg.runtime_config())
+    assert model.provenance["epochs"] == 3 and model.provenance["seed"] == 7
+    assert model.provenance["best_val_iou"] == pytest.approx(summary.best_val_iou)
+    assert model.provenance["train_sequences"] == [str(street_seq)]
+    batch = next(iter(torch.utils.data.DataLoader(
+        MosDataset(compute_sequence(street_seq, cfg.runtime_config()).frames,
+                   cfg.runtime_config()), collate_fn=data_module.collate)))
+    with torch.no_grad():
+        logits = model.module(batch.features, batch.motion, batch.index, batch.batch_index, 1)
+    assert logits.shape == (len(batch.features), 2) and torch.isfinite(logits).all()
+
+    changed = tiny_config([street_seq], [street_seq], epochs=4)
+    changed["arch"] = {**TINY_ARCH, "overrides": {**TINY_ARCH["overrides"], "width": 6}}
+    cfg_path.write_text(yaml.safe_dump(changed))
+    with pytest.raises(ConfigError, match="different arch"):
+        train(cfg_path, resume=True, progress=False)
+
+
+def test_resume_without_a_checkpoint_fails(street_seq, tmp_path):
+    cfg_path = tmp_path / "train.yaml"
+    cfg_path.write_text(yaml.safe_dump(tiny_config([street_seq], [])))
+    with pytest.raises(CheckpointError, match="no training checkpoint"):
+        train(cfg_path, resume=True, progress=False)
+
+
+DDP_SCRIPT = """
+import os, sys
+from pathlib import Path
+from motionbev_core.training import train
+summary = train(Path(sys.argv[1]), progress=False)
+print("RESULT", os.environ["RANK"], os.environ["WORLD_SIZE"], summary.iterations,
+      summary.model_path, flush=True)
+"""
+
+
+def test_two_process_gloo_training_with_torchrun(street_seq, tmp_path):
+    val_seq = write_street_sequence(tmp_path / "kitti" / "01", street(frames=6, box_speed=1.5))
+    cfg = tiny_config([street_seq], [val_seq], epochs=2)
+    cfg["data"]["cache_dir"] = str(tmp_path / "cache")
+    cfg_path = tmp_path / "train.yaml"
+    cfg_path.write_text(yaml.safe_dump(cfg))
+    script = tmp_path / "ddp_train.py"
+    script.write_text(DDP_SCRIPT)
+    env = {**os.environ, "PYTHONPATH": str(ROOT), "OMP_NUM_THREADS": "1"}
+    proc = subprocess.run([sys.executable, "-m", "torch.distributed.run", "--standalone",
+                           "--nproc_per_node", "2", str(script), str(cfg_path)],
+                          env=env, capture_output=True, text=True, timeout=240)
+    assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
+    results = sorted(line.split()[1:] for line in proc.stdout.splitlines()
+                     if line.startswith("RESULT"))
+    # 10 frames over 2 ranks at batch 1: 5 steps an epoch; only rank 0 exports
+    assert results == [["0", "2", "10", str(tmp_path / "run" / "model.pt")],
+                       ["1", "2", "10", "None"]]
+    assert sorted(p.name.split("-")[0] for p in (tmp_path / "cache").iterdir()) == ["00", "01"]
+    rows = _read_metrics(tmp_path / "run" / "metrics.csv")
+    assert [int(r["iteration"]) for r in rows if r["kind"] == "train"] == list(range(1, 11))
+    load_model(tmp_path / "run" / "model.pt")
+
+
+def test_single_process_needs_no_process_group(monkeypatch):
+    monkeypatch.setenv("WORLD_SIZE", "1")
+    ctx = init_distributed("cpu")
+    assert (ctx.rank, ctx.world_size, ctx.is_main) == (0, 1, True)
+    assert not torch.distributed.is_initialized()
+    counts = np.arange(6).reshape(2, 3)
+    assert ctx.sum(counts) is counts
