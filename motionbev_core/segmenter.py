@@ -138,7 +138,12 @@ class Segmenter:
     def flush(self) -> list[Result]:
         """End of sequence: the results of every scan still in the window, in order."""
         self._last_stamp_ns = None
-        return [self._infer(o.token, o.channels) for o in self.window.flush()]
+        t0 = time.perf_counter()
+        outputs = self.window.flush()
+        features_ms = (time.perf_counter() - t0) * 1e3
+        for out in outputs:
+            out.token.timings_ms["features"] = features_ms
+        return [self._infer(o.token, o.channels) for o in outputs]
 
     def reset(self) -> list[Result]:
         """Time jump or pose loss: finish the pending scans, then start a fresh window."""

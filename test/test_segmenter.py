@@ -62,8 +62,11 @@ def test_one_result_per_frame_in_order(segmenter, frames):
     for r in results:
         assert r.label.shape == (len(r.scan),) and r.label.dtype == np.uint8
         assert r.moving_prob.shape == (len(r.scan),) and r.moving_prob.dtype == np.float32
-        assert set(np.unique(r.label)) <= {0, 1}
-        assert np.all((r.moving_prob >= 0) & (r.moving_prob <= 1))
+        seen = segmenter.grid.project(r.scan.xyz).in_grid   # the street reaches 70 m
+        assert not seen.all()
+        assert set(np.unique(r.label[seen])) <= {0, 1}
+        assert (r.label[~seen] == LABEL_UNKNOWN).all() and np.isnan(r.moving_prob[~seen]).all()
+        assert np.all((r.moving_prob[seen] >= 0) & (r.moving_prob[seen] <= 1))
         assert (r.moving_prob > 0.5).sum() == (r.label == 1).sum()
         assert {"features", "preprocess", "network", "total"} <= set(r.timings_ms)
 
@@ -79,7 +82,8 @@ def test_unknown_points_are_255(segmenter, frames):
     results = segmenter.push(bad) + segmenter.flush()
     (res,) = [r for r in results if r.scan is bad]
     assert (res.label[:7] == LABEL_UNKNOWN).all() and np.isnan(res.moving_prob[:7]).all()
-    assert (res.label[7:] != LABEL_UNKNOWN).all()
+    seen = segmenter.grid.project(xyz[7:]).in_grid
+    assert ((res.label[7:] != LABEL_UNKNOWN) == seen).all()
     static = res.static_mask(include_out_of_range=True)
     assert static[6] and not static[:6].any()
     assert not res.static_mask(include_out_of_range=False)[6]
@@ -123,6 +127,6 @@ def test_model_for_other_mode_is_refused(tmp_path):
 
 
 def test_grid_resolution_follows_the_model(segmenter):
-    arch = segmenter.model.arch
+    arch = segmenter.predictor.model.arch
     assert segmenter.cfg.grid.size == tuple(arch.grid_size)
     assert segmenter.cfg.grid.mask_out_of_grid

@@ -1,0 +1,131 @@
+"""End-to-end Segmenter timing per stage on simulated HDL-64 scans (~120k points).
+
+    PYTHONPATH=. python bench/segmenter.py [--threads 2] [--frames 30] [--archs A B]
+
+For each architecture: a model file (the bundled one for motionbev-lite when present, else
+random weights: timing does not depend on the weights) runs in a Segmenter over a simulated
+street (delayed mode, 8 motion channels). Stages come from Result.timings_ms (features =
+MotionWindow, preprocess = PolarGrid projection, network = the TorchScript forward); the network
+is then split into PointNet (+ column max, compression, scatter), U-Net and head with the eager
+module on the same scan. Also prints parameters and FLOPs (torch.utils.flop_counter).
+"""
+
+from __future__ import annotations
+
+import argparse
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+from torch.utils.flop_counter import FlopCounterMode
+
+from motionbev_core.config import load_preset
+from motionbev_core.datasets.synthetic import simulate_sequence
+from motionbev_core.model.arch import get_preset
+from motionbev_core.model.modelfile import config_for_arch, export_model
+from motionbev_core.model.network import (
+    MotionBEVNet,
+    column_max,
+    occupied_columns,
+    scatter_image,
+)
+from motionbev_core.scan import Scan
+from motionbev_core.segmenter import BUNDLED_MODELS, WEIGHTS_DIR, Segmenter
+
+
+def model_file(arch_name: str, folder: Path) -> tuple[Path, str]:
+    bundled = WEIGHTS_DIR / BUNDLED_MODELS["delayed"]
+    if arch_name == "motionbev-lite" and bundled.is_file():
+        return bundled, "bundled"
+    arch = get_preset(arch_name)
+    cfg = config_for_arch(arch, load_preset("hdl64"))
+    torch.manual_seed(0)
+    path = folder / f"{arch_name}.pt"
+    export_model(MotionBEVNet(arch).eval(), arch, cfg, path, {"source": "benchmark, random"})
+    return path, "random weights"
+
+
+def split_network(net: MotionBEVNet, feat: torch.Tensor, motion: torch.Tensor,
+                  index: torch.Tensor) -> dict[str, float]:
+    """ms of PointNet (+pooling, compression, scatter), U-Net and head, eager, one scan."""
+    h, w = net.grid_rho, net.grid_phi
+    t0 = time.perf_counter()
+    key = index[:, 0] * w + index[:, 1]
+    columns, inverse = occupied_columns(key, h * w)
+    n = columns.numel()
+    pooled = net.pooled_point_features(feat, inverse, n)
+    appearance = scatter_image(net.fea_compression(pooled), columns, 1, h, w)
+    motion_image = scatter_image(column_max(motion, inverse, n), columns, 1, h, w)
+    t1 = time.perf_counter()
+    unet = net.BEV_model.network
+    outc, unet.outc = unet.outc, torch.nn.Identity()
+    cells = unet(appearance, motion_image, columns)
+    unet.outc = outc
+    t2 = time.perf_counter()
+    logits = outc(cells).view(n * net.grid_z, 2)
+    logits.index_select(0, inverse * net.grid_z + index[:, 2])
+    t3 = time.perf_counter()
+    return {"pointnet": (t1 - t0) * 1e3, "unet": (t2 - t1) * 1e3, "head": (t3 - t2) * 1e3}
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--threads", type=int, default=2)
+    parser.add_argument("--frames", type=int, default=30)
+    parser.add_argument("--archs", nargs="+", default=["motionbev", "motionbev-lite"])
+    args = parser.parse_args()
+    torch.set_num_threads(args.threads)
+    frames = list(simulate_sequence(args.frames, "hdl64", seed=7, scenario="cruise"))
+    points = np.median([len(f.points) for f in frames])
+    print(f"{len(frames)} simulated HDL-64 frames, median {points:.0f} points, "
+          f"{args.threads} threads\n")
+    rows = []
+    with tempfile.TemporaryDirectory() as tmp:
+        for arch_name in args.archs:
+            path, source = model_file(arch_name, Path(tmp))
+            cfg = load_preset("hdl64").with_overrides(model={"num_threads": args.threads})
+            seg = Segmenter(cfg, path)
+            seg.warmup()
+            stages: dict[str, list[float]] = {}
+            wall = []
+            for f in frames:
+                scan = Scan(xyz=f.points[:, :3], intensity=f.points[:, 3], stamp_ns=f.stamp_ns,
+                            pose=f.pose)
+                t0 = time.perf_counter()
+                results = seg.push(scan)
+                wall.append((time.perf_counter() - t0) * 1e3)
+                for r in results:
+                    for k, v in r.timings_ms.items():
+                        stages.setdefault(k, []).append(v)
+            arch = seg.predictor.model.arch
+            net = MotionBEVNet(arch).eval()
+            f = frames[len(frames) // 2]
+            proj = seg.grid.project(f.points[:, :3], f.points[:, 3])
+            sel = proj.in_grid
+            feat = torch.from_numpy(proj.features[sel])
+            motion = torch.zeros(int(sel.sum()), arch.motion_channels)
+            index = torch.from_numpy(proj.index[sel])
+            with torch.inference_mode():
+                split = [split_network(net, feat, motion, index) for _ in range(5)]
+                with FlopCounterMode(display=False) as counter:
+                    net(feat, motion, index, torch.zeros(len(index), dtype=torch.int64), 1)
+            params = sum(p.numel() for p in net.parameters())
+            row = {k: float(np.median(v)) for k, v in stages.items()}
+            row.update({k: float(np.median([s[k] for s in split])) for k in split[0]})
+            row["push_wall_p90"] = float(np.percentile(wall, 90))
+            rows.append((arch_name, source, params, counter.get_total_flops(), row))
+    cols = ["features", "preprocess", "pointnet", "unet", "head", "network", "total"]
+    print("| model | weights | params | GFLOP | " + " | ".join(cols) + " | total p90 |")
+    print("|---" * (len(cols) + 5) + "|")
+    for name, source, params, flops, row in rows:
+        vals = " | ".join(f"{row[c]:.1f}" for c in cols)
+        print(f"| {name} | {source} | {params:,} | {flops / 1e9:.1f} | {vals} | "
+              f"{row['push_wall_p90']:.1f} |")
+    print("\nms per frame, medians. features/preprocess/network/total: Segmenter stages of the "
+          "TorchScript model; pointnet/unet/head: eager split of the network on one scan.")
+
+
+if __name__ == "__main__":
+    main()
