@@ -93,7 +93,7 @@ def main() -> None:
     torch.manual_seed(0)
     scan = canyon_scan(args.points)
     print(f"scan: {len(scan)} points, {args.threads} threads, torch {torch.__version__}")
-    header = (f"{'preset':16} {'grid':>12} {'params':>10} {'GFLOP':>7} {'columns':>8} "
+    header = (f"{'preset':18} {'grid':>12} {'params':>10} {'GFLOP':>7} {'columns':>8} "
               f"{'eager ms':>15} {'script ms':>15} {'file ms':>15}")
     print(header)
     for name in args.presets:
@@ -111,7 +111,7 @@ def main() -> None:
                                 {"source": "bench, random init"})
             exported = time_forward(load_model(path).module, inputs, args.runs)
         cells = "x".join(str(v) for v in arch.grid_size)
-        print(f"{name:16} {cells:>12} {params:>10,} {flops / 1e9:>7.1f} {columns:>8} "
+        print(f"{name:18} {cells:>12} {params:>10,} {flops / 1e9:>7.1f} {columns:>8} "
               + " ".join(f"{best:6.0f} / {med:6.0f}" for best, med in (eager, script, exported)))
     print("ms columns: best / median")
 

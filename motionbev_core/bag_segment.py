@@ -114,38 +114,36 @@ def _generic(text: str) -> str:
 # ---------------------------------------------------------------- topic selection
 
 
-def select_cloud_topic(reader: BagReader, topic: str | None) -> str:
-    """The PointCloud2 topic to segment: ``topic`` if given, else the only one in the bag."""
-    candidates = [t for t in reader.topics_of_type(POINTCLOUD2) if t not in MOS_TOPICS.values()]
+def _select(reader: BagReader, candidates: list[str], topic: str | None, what: str,
+            option: str, none_found: str) -> str:
+    """``topic`` if it is a candidate, else the only candidate; BagError listing them."""
     if topic is not None:
         if topic not in candidates:
-            raise BagError(f"{reader.path}: no PointCloud2 topic {topic!r}; "
-                           f"PointCloud2 topics: {_listing(candidates)}")
+            raise BagError(f"{reader.path}: no {what} topic {topic!r}; candidates: "
+                           f"{_listing(candidates)}")
         return topic
     if len(candidates) == 1:
         return candidates[0]
     if not candidates:
-        raise BagError(f"{reader.path}: no sensor_msgs/msg/PointCloud2 topic in the bag "
-                       f"(topics: {_listing(list(dict.fromkeys(t.topic for t in reader.topics)))})")
-    raise BagError(f"{reader.path}: {len(candidates)} PointCloud2 topics, pick one with --topic: "
+        raise BagError(f"{reader.path}: {none_found}")
+    raise BagError(f"{reader.path}: {len(candidates)} {what} topics, pick one with {option}: "
                    f"{_listing(candidates)}")
+
+
+def select_cloud_topic(reader: BagReader, topic: str | None) -> str:
+    """The PointCloud2 topic to segment: ``topic`` if given, else the only one in the bag."""
+    candidates = [t for t in reader.topics_of_type(POINTCLOUD2) if t not in MOS_TOPICS.values()]
+    topics = _listing(list(dict.fromkeys(t.topic for t in reader.topics)))
+    return _select(reader, candidates, topic, "PointCloud2", "--topic",
+                   f"no sensor_msgs/msg/PointCloud2 topic in the bag (topics: {topics})")
 
 
 def select_pose_topic(reader: BagReader, topic: str | None) -> str:
     """The odometry topic: ``topic`` if given, else the only Odometry/PoseStamped topic."""
     candidates = [t for name in POSE_TYPES for t in reader.topics_of_type(name)]
-    if topic is not None:
-        if topic not in candidates:
-            raise BagError(f"{reader.path}: no odometry topic {topic!r} (nav_msgs/msg/Odometry or "
-                           f"geometry_msgs/msg/PoseStamped); candidates: {_listing(candidates)}")
-        return topic
-    if len(candidates) == 1:
-        return candidates[0]
-    if not candidates:
-        raise BagError(f"{reader.path}: no pose source: the bag has no nav_msgs/msg/Odometry "
-                       "topic; pass --odom-topic TOPIC or --kiss-icp")
-    raise BagError(f"{reader.path}: {len(candidates)} odometry topics, pick one with --odom-topic: "
-                   f"{_listing(candidates)}")
+    return _select(reader, candidates, topic, "odometry", "--odom-topic",
+                   "no pose source: the bag has no nav_msgs/msg/Odometry topic; pass "
+                   "--odom-topic TOPIC or --kiss-icp")
 
 
 def _listing(names: list[str]) -> str:

@@ -8,7 +8,7 @@ from typing import Annotated
 
 import typer
 
-from . import cli_bags
+from . import cli_bags, cli_ros
 from .cli_common import (
     ConfigOpt,
     Mode,
@@ -25,6 +25,7 @@ from .cli_common import (
 app = typer.Typer(add_completion=False, no_args_is_help=True, pretty_exceptions_enable=False,
                   help="Online LiDAR moving-object segmentation (MotionBEV).")
 cli_bags.register(app)
+cli_ros.register(app)
 
 
 @app.command()

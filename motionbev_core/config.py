@@ -192,17 +192,23 @@ def load_preset(name: str) -> MotionBEVConfig:
     return load_yaml(path)
 
 
-def load_yaml(path: str | Path) -> MotionBEVConfig:
-    """Load a config YAML. A top-level ``preset: NAME`` starts from that sensor preset."""
+def read_yaml_mapping(path: str | Path, what: str = "config") -> dict[str, Any]:
+    """The top-level mapping of a YAML file; ConfigError naming the file otherwise."""
     path = Path(path)
     try:
         data = yaml.safe_load(path.read_text()) or {}
     except OSError as exc:
-        raise ConfigError(f"cannot read config {path}: {exc.strerror}") from None
+        raise ConfigError(f"cannot read {what} {path}: {exc.strerror}") from None
     except yaml.YAMLError as exc:
-        raise ConfigError(f"config {path} is not valid YAML: {exc}") from None
+        raise ConfigError(f"{what} {path} is not valid YAML: {exc}") from None
     if not isinstance(data, dict):
-        raise ConfigError(f"config {path} must be a mapping at top level")
+        raise ConfigError(f"{what} {path} must be a mapping at top level")
+    return data
+
+
+def load_yaml(path: str | Path) -> MotionBEVConfig:
+    """Load a config YAML. A top-level ``preset: NAME`` starts from that sensor preset."""
+    data = read_yaml_mapping(path)
     preset = data.pop("preset", None)
     if preset is None:
         return from_dict(data)

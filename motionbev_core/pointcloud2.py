@@ -13,6 +13,7 @@ Validity: a point is valid iff x, y and z are finite and not exactly (0, 0, 0). 
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any, Protocol
 
@@ -283,17 +284,15 @@ def split_records(
     return np.flatnonzero(valid & (label == LABEL_MOVING)), np.flatnonzero(valid & static)
 
 
-def rosbags_factory(typestore: Any) -> CloudFactory:
-    """A :class:`CloudFactory` building PointCloud2 dataclasses of a rosbags typestore.
+def message_factory(cloud_cls: Any, field_cls: Any, header_cls: Any, time_cls: Any,
+                    data_type: Callable[[np.ndarray], Any] = np.asarray) -> CloudFactory:
+    """A :class:`CloudFactory` for any PointCloud2 message classes (rclpy or rosbags).
 
-    Works for ROS 2 and ROS 1 stores (the ROS 1 header's ``seq`` is copied when present).
+    ``data_type`` turns the uint8 buffer into what the class's ``data`` field wants. A ROS 1
+    header's ``seq`` is copied when the header class has one.
     """
-    types = typestore.types
-    cloud_cls = types["sensor_msgs/msg/PointCloud2"]
-    field_cls = types["sensor_msgs/msg/PointField"]
-    header_cls = types["std_msgs/msg/Header"]
-    time_cls = types["builtin_interfaces/msg/Time"]
-    has_seq = "seq" in header_cls.__dataclass_fields__
+    fields_of = getattr(header_cls, "__dataclass_fields__", None) or {}
+    has_seq = "seq" in fields_of
 
     def make(*, header: Any, height: int, width: int, fields: list[FieldSpec],
              is_bigendian: bool, point_step: int, row_step: int, data: np.ndarray,
@@ -311,11 +310,20 @@ def rosbags_factory(typestore: Any) -> CloudFactory:
             is_bigendian=is_bigendian,
             point_step=point_step,
             row_step=row_step,
-            data=data,
+            data=data_type(data),
             is_dense=is_dense,
         )
 
     return make
+
+
+def rosbags_factory(typestore: Any) -> CloudFactory:
+    """A :class:`CloudFactory` building PointCloud2 dataclasses of a rosbags typestore
+    (ROS 2 and ROS 1 stores)."""
+    types = typestore.types
+    return message_factory(types["sensor_msgs/msg/PointCloud2"],
+                           types["sensor_msgs/msg/PointField"], types["std_msgs/msg/Header"],
+                           types["builtin_interfaces/msg/Time"])
 
 
 def _attr(msg: Any, name: str) -> Any:

@@ -10,10 +10,9 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any, Literal
 
-import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
-from ..config import MotionBEVConfig, from_dict, load_preset
+from ..config import MotionBEVConfig, from_dict, load_preset, read_yaml_mapping
 from ..errors import ConfigError
 from ..model.arch import ArchConfig, get_preset
 
@@ -154,12 +153,5 @@ def train_config_from_dict(data: dict[str, Any], base_dir: Path) -> TrainConfig:
 
 def load_train_config(path: Path | str) -> TrainConfig:
     path = Path(path)
-    try:
-        data = yaml.safe_load(path.read_text())
-    except OSError as exc:
-        raise ConfigError(f"cannot read training config {path}: {exc.strerror}") from None
-    except yaml.YAMLError as exc:
-        raise ConfigError(f"training config {path} is not valid YAML: {exc}") from None
-    if not isinstance(data, dict):
-        raise ConfigError(f"training config {path} must be a mapping at top level")
+    data = read_yaml_mapping(path, "training config")
     return train_config_from_dict(data, path.resolve().parent)
