@@ -29,5 +29,6 @@
     publish_labeled: true           # ~/labeled: all points and fields + label + moving_prob
     publish_moving: true            # ~/moving
     publish_static: true            # ~/static
+    publish_motion_bev: false       # ~/motion_bev debug image (32FC1, rho x phi bins)
     static_includes_out_of_range: true  # ~/static keeps finite points outside the grid (dynamic)
     diagnostics_period_s: 1.0       # /diagnostics report period

@@ -74,6 +74,7 @@ class Result:
     label: np.ndarray
     moving_prob: np.ndarray
     timings_ms: dict[str, float] = field(default_factory=dict)
+    motion_bev: np.ndarray | None = None  # float32 [rho_bins, phi_bins] max motion, on request
 
     @property
     def moving_mask(self) -> np.ndarray:

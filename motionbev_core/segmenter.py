@@ -92,8 +92,10 @@ class Segmenter:
     """Streams scans through MotionWindow + PolarGrid + a predictor (the network by default)."""
 
     def __init__(self, cfg: MotionBEVConfig, model_path: str | Path | None = None,
-                 predictor: Predictor | None = None) -> None:
+                 predictor: Predictor | None = None, motion_bev: bool = False) -> None:
+        """``motion_bev``: also return each scan's BEV motion image (Result.motion_bev)."""
         self.predictor = predictor or NetworkPredictor(cfg, model_path)
+        self.motion_bev = motion_bev
         self.cfg = self.predictor.cfg
         self.grid = PolarGrid(self.cfg.grid)
         self.window = MotionWindow(self.cfg.motion, self.cfg.grid)
@@ -187,7 +189,19 @@ class Segmenter:
         timings = dict(pending.timings_ms)
         timings["network"] = (time.perf_counter() - t0) * 1e3
         timings["total"] = sum(timings.values())
-        return Result(scan=scan, label=label, moving_prob=moving_prob, timings_ms=timings)
+        image = self._motion_image(proj, sel, channels) if self.motion_bev else None
+        return Result(scan=scan, label=label, moving_prob=moving_prob, timings_ms=timings,
+                      motion_bev=image)
+
+    def _motion_image(self, proj: PolarProjection, sel: np.ndarray,
+                      channels: np.ndarray) -> np.ndarray:
+        """Max motion channel per BEV column of the network grid (what the motion encoder sees,
+        reduced over channels), float32 [rho_bins, phi_bins]."""
+        grid = self.cfg.grid
+        image = np.zeros(grid.rho_bins * grid.phi_bins, dtype=np.float32)
+        if len(sel) and channels.shape[1]:
+            np.maximum.at(image, proj.cell_key[sel], channels[sel].max(axis=1))
+        return image.reshape(grid.rho_bins, grid.phi_bins)
 
 
 def _subset(proj: PolarProjection, sel: np.ndarray) -> PolarProjection:

@@ -13,12 +13,14 @@ pose_source=odometry); out ``~/labeled``, ``~/moving``, ``~/static`` (PointCloud
 
 from __future__ import annotations
 
+import array
 import sys
 import threading
 import time
 from collections import deque
 from typing import Any
 
+import numpy as np
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray
 from nav_msgs.msg import Odometry
@@ -26,7 +28,7 @@ from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
-from sensor_msgs.msg import PointCloud2
+from sensor_msgs.msg import Image, PointCloud2
 
 from motionbev_core.errors import MotionBEVError, PoseUnavailable
 from motionbev_core.pointcloud2 import result_clouds, to_scan
@@ -84,7 +86,7 @@ class MotionBEVNode(Node):
         super().__init__(NODE_NAME, **node_kwargs)
         self.params = declare(self)
         p = self.params
-        self.segmenter = Segmenter(build_config(p))
+        self.segmenter = Segmenter(build_config(p), motion_bev=p.publish_motion_bev)
         self.segmenter.warmup()
         self.stats = NodeStats()
         self._log = ThrottledLog(self.get_logger(), active=self.context.ok)
@@ -101,6 +103,8 @@ class MotionBEVNode(Node):
         self._pubs = {name: self.create_publisher(PointCloud2, f"~/{name}", out_qos)
                       for name in ("labeled", "moving", "static")
                       if getattr(p, f"publish_{name}")}
+        self._bev_pub = (self.create_publisher(Image, "~/motion_bev", out_qos)
+                         if p.publish_motion_bev else None)
         self._odom_pub = (self.create_publisher(Odometry, "~/odometry", out_qos)
                           if self._kiss is not None else None)
         self._diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", diagnostics_qos())
@@ -220,6 +224,8 @@ class MotionBEVNode(Node):
                                which=tuple(self._pubs))
         for name, cloud in clouds.items():
             self._pubs[name].publish(cloud)
+        if self._bev_pub is not None:
+            self._bev_pub.publish(motion_image_msg(result.motion_bev, scan.header))
         timings = {**result.timings_ms, **stages, "publish": (time.perf_counter() - t0) * 1e3}
         self.stats.record_output(timings, (time.monotonic() - received) * 1e3,
                                  (newest_stamp_ns - scan.stamp_ns) * 1e-9)
@@ -233,6 +239,16 @@ class MotionBEVNode(Node):
         if self._odometry is not None:
             self._odometry.close()
         self._worker.join(WORKER_JOIN_S)
+
+
+def motion_image_msg(image: np.ndarray, header: Any) -> Image:
+    """sensor_msgs/Image 32FC1 (rows = rho bins, near first; columns = phi bins)."""
+    msg = Image(header=header, height=image.shape[0], width=image.shape[1], encoding="32FC1",
+                is_bigendian=False, step=image.shape[1] * 4)
+    buf = array.array("B")
+    buf.frombytes(memoryview(np.ascontiguousarray(image, dtype="<f4")).cast("B"))
+    msg.data = buf
+    return msg
 
 
 def _stamp_text(msg: Any) -> str:

@@ -114,6 +114,9 @@ class NodeParams:
         True, "publish ~/labeled: every input point and field + label (uint8) + moving_prob")
     publish_moving: bool = _param(True, "publish ~/moving: the points labelled moving")
     publish_static: bool = _param(True, "publish ~/static: the points labelled static")
+    publish_motion_bev: bool = _param(
+        False, "publish ~/motion_bev (debug): sensor_msgs/Image 32FC1, rho x phi, max motion "
+        "channel per BEV column")
     static_includes_out_of_range: bool = _param(
         True, "~/static also holds the finite points outside the grid (unknown label)",
         dynamic=True)

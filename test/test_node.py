@@ -380,3 +380,33 @@ def test_stamp_going_back_restarts_the_window(models, capfd):
     finally:
         node.close()
         part.close()
+
+
+def test_motion_bev_debug_image(models):
+    """publish_motion_bev: one 32FC1 image per labelled scan, rho x phi bins of the model's grid,
+    stamped like the scan; the moving box lights it up once the window is full."""
+    from sensor_msgs.msg import Image
+
+    domain = free_domain_id()
+    seq = street_sequence(frames=10)
+    node = InProcessNode(domain, mode="no_delay", model_path=models["no_delay"],
+                         publish_motion_bev=True, **LOSSLESS)
+    part = _participant(domain)
+    part.subscribe(Image, "/motionbev/motion_bev")
+    try:
+        clouds = part.publisher(PointCloud2, "/points")
+        odom = part.publisher(Odometry, "/odom")
+        part.wait_connected([clouds, odom], OUTPUTS)
+        publish_sequence(clouds, seq.clouds, odom, seq.odometry)
+        part.wait_for(lambda: len(part.messages("/motionbev/motion_bev")) >= len(seq.clouds), 30)
+        images = part.messages("/motionbev/motion_bev")
+        assert [stamp_to_ns(m.header.stamp) for m in images] == seq.stamps
+        grid = node.node.segmenter.cfg.grid
+        for img in images:
+            assert (img.height, img.width, img.encoding) == (grid.rho_bins, grid.phi_bins, "32FC1")
+        values = [np.frombuffer(bytes(m.data), "<f4") for m in images]
+        assert not values[0].any()                 # no motion before the window is full
+        assert values[-1].max() > 0.3              # the box has moved by then
+    finally:
+        node.close()
+        part.close()
