@@ -78,14 +78,16 @@ def features(seq_dir: Path, preset: Preset = "hdl64", mode: Mode = "delayed",
 
 
 @app.command("eval")
-def evaluate(gt: Annotated[Path, typer.Option(help="sequence folder with labels/")],
+def evaluate(gt: Annotated[list[Path], typer.Option(help="sequence folder with labels/ "
+                                                     "(repeat for several)")],
              pred: Annotated[Path, typer.Option(help="predictions folder (or its root)")]) -> None:
     """Moving IoU of predictions against SemanticKITTI labels, by range band."""
     with one_line_errors():
         from .evaluate import evaluate_dirs
 
         report = evaluate_dirs(gt, pred)
-    console.print(rows_table(f"{gt} vs {pred}", report.to_rows()))
+    names = ", ".join(str(g) for g in gt)
+    console.print(rows_table(f"{names} vs {pred}: {report.n_frames} frames", report.to_rows()))
 
 
 def _segment_kitti(seq_dir: Path, out: Path, build: object, title: str) -> None:

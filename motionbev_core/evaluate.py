@@ -192,17 +192,24 @@ class MosConfusion:
         )
 
 
-def evaluate_dirs(gt_seq_dir: Path | str, pred_dir: Path | str,
+def evaluate_dirs(gt_seq_dirs: Path | str | list[Path], pred_dir: Path | str,
                   band_edges_m: tuple[float, ...] = RANGE_BAND_EDGES_M) -> MosReport:
-    """Score a folder of prediction ``.label`` files against a sequence's ``labels/``.
+    """Score prediction ``.label`` files against the ``labels/`` of one or more sequences.
 
-    ``pred_dir`` is the folder of ``.label`` files, or a benchmark root holding
-    ``sequences/<seq>/predictions`` (``<seq>`` = the GT folder's name). Frames are paired by
+    ``pred_dir`` is the folder of ``.label`` files (one sequence), or a benchmark root holding
+    ``sequences/<seq>/predictions`` (``<seq>`` = each GT folder's name). Frames are paired by
     file name; a missing or extra prediction file, or one whose length differs from the GT,
-    raises DatasetError naming it. If the sequence has ``velodyne/``, its scans give the
+    raises DatasetError naming it. If a sequence has ``velodyne/``, its scans give the
     range bands (each must be present and match the GT length).
     """
-    gt_seq_dir, pred_dir = Path(gt_seq_dir), Path(pred_dir)
+    dirs = [gt_seq_dirs] if isinstance(gt_seq_dirs, (str, Path)) else list(gt_seq_dirs)
+    confusion = MosConfusion(band_edges_m)
+    for gt_seq_dir in dirs:
+        _score_sequence(Path(gt_seq_dir), Path(pred_dir), confusion)
+    return confusion.result()
+
+
+def _score_sequence(gt_seq_dir: Path, pred_dir: Path, confusion: MosConfusion) -> None:
     if (pred_dir / "sequences").is_dir():
         pred_dir = predictions_dir(pred_dir, gt_seq_dir.name)
     gt_files = sorted((gt_seq_dir / "labels").glob("*.label"))
@@ -219,7 +226,6 @@ def evaluate_dirs(gt_seq_dir: Path | str, pred_dir: Path | str,
         raise DatasetError(f"{pred_dir}: {len(extra)} prediction files without GT: {extra[:5]}")
 
     velodyne = gt_seq_dir / "velodyne"
-    confusion = MosConfusion(band_edges_m)
     for gt_file in gt_files:
         gt = read_labels(gt_file)
         pred_file = pred_dir / gt_file.name
@@ -235,4 +241,3 @@ def evaluate_dirs(gt_seq_dir: Path | str, pred_dir: Path | str,
             if len(points) != len(gt):
                 raise DatasetError(f"{gt_file}: {len(gt)} labels for {len(points)} points")
         confusion.add(gt, pred, points, where=str(gt_file))
-    return confusion.result()

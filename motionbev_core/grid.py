@@ -38,17 +38,6 @@ class PolarGrid:
         self.max_bound = np.array([cfg.rho_max, cfg.phi_max, cfg.z_max], dtype=np.float64)
         self.interval = (self.max_bound - self.min_bound) / (self.size - 1)
 
-    @property
-    def num_cells(self) -> int:
-        return int(self.size[0] * self.size[1])
-
-    def polar(self, xyz: np.ndarray) -> np.ndarray:
-        """float32 [M, 3] (rho, phi, z), each step rounded to float32 like the reference."""
-        x, y, z = xyz[:, 0], xyz[:, 1], xyz[:, 2]
-        rho = np.sqrt(x * x + y * y)
-        phi = np.arctan2(y, x)
-        return np.stack((rho, phi, z), axis=1)
-
     def project(self, xyz: np.ndarray, intensity: np.ndarray | None = None) -> PolarProjection:
         """Project finite float32 points [M, 3]; intensity [M] (zeros when None)."""
         xyz = np.asarray(xyz)
@@ -62,20 +51,24 @@ class PolarGrid:
             intensity = np.zeros(m, dtype=np.float32)
         elif len(intensity) != m:
             raise ScanError(f"intensity has {len(intensity)} values for {m} points")
-        pol = self.polar(xyz)
-        pol64 = pol.astype(np.float64)
-        clipped = np.clip(pol64, self.min_bound, self.max_bound)
-        index = np.floor((clipped - self.min_bound) / self.interval).astype(np.int64)
-        centre = (index + 0.5) * self.interval + self.min_bound
         features = np.empty((m, 9), dtype=np.float32)
-        features[:, 0:3] = pol64 - centre
-        features[:, 3:6] = pol
+        index = np.empty((m, 3), dtype=np.int64)
+        in_grid = np.ones(m, dtype=bool)
+        x, y, z = xyz[:, 0], xyz[:, 1], xyz[:, 2]
+        rho = np.sqrt(x * x + y * y)    # float32 steps, as the reference rounds them
+        phi = np.arctan2(y, x)
+        # one contiguous 1-D pass per axis (strided [M, 3] float64 temporaries cost 4x more)
+        for axis, value in enumerate((rho, phi, z)):
+            lo, hi, width = self.min_bound[axis], self.max_bound[axis], self.interval[axis]
+            v64 = value.astype(np.float64)
+            i = np.floor((np.clip(v64, lo, hi) - lo) / width).astype(np.int64)
+            index[:, axis] = i
+            features[:, axis] = v64 - ((i + 0.5) * width + lo)
+            features[:, 3 + axis] = value
+            if self.cfg.mask_out_of_grid:
+                in_grid &= (v64 >= lo) & (v64 <= hi)
         features[:, 6:8] = xyz[:, :2]
         features[:, 8] = intensity
-        if self.cfg.mask_out_of_grid:
-            in_grid = ((pol64 >= self.min_bound) & (pol64 <= self.max_bound)).all(axis=1)
-        else:
-            in_grid = np.ones(m, dtype=bool)
         cell_key = index[:, 0] * self.size[1] + index[:, 1]
         voxel_key = cell_key * self.size[2] + index[:, 2]
         return PolarProjection(index, features, in_grid, cell_key, voxel_key)

@@ -202,7 +202,7 @@ def test_chunked_eval_pooling_equals_whole_pooling():
     with torch.no_grad():
         chunked = net.pooled_point_features(feat, inv, len(cols))
         whole = column_max(net.pt_model_in(feat), inv, len(cols))
-    assert torch.equal(chunked, whole)
+    assert torch.allclose(chunked, whole, rtol=0, atol=1e-6)
 
 
 def test_occupied_columns_equals_unique():

@@ -92,7 +92,7 @@ REFERENCE_GRID = (480, 360, 32)
 # motionbev-lite: half the reference resolution (0.2 m x 2 deg x 0.4 m cells), U-Net width 8 and a
 # one-hidden-layer PointNet. On 2 CPU cores a 120k-point scan takes ~25 ms (best of 12, shared
 # machine) against ~27 ms with PointNet (32, 64), ~29 ms with (16, 32, 64) and ~38 ms with
-# (16, 32, 64, 64); width 16 roughly doubles the time. See bench/network_flops.py.
+# (16, 32, 64, 64); width 16 costs ~1.6x (1-thread CPU time). See bench/network_flops.py.
 
 _LITE = ArchConfig("motionbev-lite", motion_channels=8, grid_size=(240, 180, 16), width=8,
                    pointnet_dims=(32, 32), compression=16)

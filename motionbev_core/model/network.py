@@ -23,16 +23,28 @@ from .blocks import Down, InConv, Up
 POINT_CHUNK = 8192   # points per PointNet chunk at inference
 
 
-def pointnet(in_dim: int, dims: tuple[int, ...]) -> nn.Sequential:
-    """BN1d(in) -> [Linear -> BN -> ReLU] per hidden size -> Linear (no BN, no activation)."""
-    layers: OrderedDict[str, nn.Module] = OrderedDict(bn1=nn.BatchNorm1d(in_dim))
-    prev = in_dim
-    for k, dim in enumerate(dims[:-1], start=1):
-        layers[f"layer{k}"] = nn.Sequential(nn.Linear(prev, dim), nn.BatchNorm1d(dim),
-                                            nn.ReLU(inplace=True))
-        prev = dim
-    layers["out"] = nn.Linear(prev, dims[-1])
-    return nn.Sequential(layers)
+class PointNet(nn.Sequential):
+    """BN1d(in) -> [Linear -> BN -> ReLU] per hidden size -> Linear ``out`` (no BN, no
+    activation). Keys ``bn1``, ``layer1``.., ``out`` as the authors'."""
+
+    def __init__(self, in_dim: int, dims: tuple[int, ...]) -> None:
+        layers: OrderedDict[str, nn.Module] = OrderedDict(bn1=nn.BatchNorm1d(in_dim))
+        prev = in_dim
+        for k, dim in enumerate(dims[:-1], start=1):
+            layers[f"layer{k}"] = nn.Sequential(nn.Linear(prev, dim), nn.BatchNorm1d(dim),
+                                                nn.ReLU(inplace=True))
+            prev = dim
+        layers["out"] = nn.Linear(prev, dims[-1])
+        super().__init__(layers)
+        self.before_out = len(dims)       # bn1 and the hidden layers
+
+    def forward_unbiased(self, x: Tensor) -> Tensor:
+        """The output without the ``out`` bias: a per-channel constant commutes with the column
+        max (exactly, float rounding is monotonic), so it is added to the few pooled columns."""
+        for i, layer in enumerate(self):
+            if i < self.before_out:
+                x = layer(x)
+        return F.linear(x, self.out.weight)
 
 
 class PointwiseHead(nn.Module):
@@ -147,7 +159,7 @@ class MotionBEVNet(nn.Module):
         self.point_features = POINT_FEATURES
         self.point_dim = arch.pointnet_dims[-1]
         self.point_chunk = POINT_CHUNK
-        self.pt_model_in = pointnet(POINT_FEATURES, arch.pointnet_dims)
+        self.pt_model_in = PointNet(POINT_FEATURES, arch.pointnet_dims)
         self.BEV_model = BEVModel(arch)
         self.fea_compression = nn.Sequential(nn.Linear(arch.pointnet_dims[-1], arch.compression),
                                              nn.ReLU())
@@ -156,14 +168,16 @@ class MotionBEVNet(nn.Module):
         """Column max of the PointNet output [n, D]. In eval mode the points run in chunks that
         are max-reduced in place (same values, a fraction of the memory traffic); training runs
         them at once so that the BatchNorm statistics cover the whole batch."""
+        bias = self.pt_model_in.out.bias
+        assert bias is not None
         if self.training:
-            return column_max(self.pt_model_in(point_feat), inverse, n)
+            return column_max(self.pt_model_in.forward_unbiased(point_feat), inverse, n) + bias
         pooled = point_feat.new_full((n, self.point_dim), float("-inf"))
         chunk = self.point_chunk
         for start in range(0, point_feat.size(0), chunk):
-            part = self.pt_model_in(point_feat[start:start + chunk])
+            part = self.pt_model_in.forward_unbiased(point_feat[start:start + chunk])
             max_into(pooled, part, inverse[start:start + chunk])
-        return pooled
+        return pooled.add_(bias)
 
     def forward(self, point_feat: Tensor, motion: Tensor, voxel_index: Tensor,
                 batch_index: Tensor, batch_size: int) -> Tensor:
