@@ -181,9 +181,10 @@ def test_trained_model_finds_the_moving_box(models):
         bundled_model_path("delayed")
     except ModelConfigError as exc:
         pytest.skip(f"needs the bundled trained model: {exc}")
-    run = _drive_subprocess(models, model_path="")
+    run = _drive_subprocess(models, model_path="", frames=2 * DELAY + 6)
     moving = on_box = hits = 0
-    for k, msg in enumerate(run.outputs["/motionbev/labeled"]):
+    # scans 0..6 have only the channels of windows after them; score the complete ones
+    for k, msg in list(enumerate(run.outputs["/motionbev/labeled"]))[DELAY:]:
         is_moving = _labels(msg) == 1
         box = run.seq.on_box[k]
         moving += is_moving.sum()
