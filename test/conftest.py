@@ -3,8 +3,7 @@
 from pathlib import Path
 
 import pytest
-
-SHARED = Path(__file__).resolve().parents[1].parent / "shared"
+from shared_data import SHARED
 
 
 @pytest.fixture(scope="session")

@@ -26,6 +26,7 @@ from bag_helpers import (
     write_bag,
 )
 from rosbags.highlevel import AnyReader
+from shared_data import KITTI_SEQ, OUSTER_MCAP
 from typer.testing import CliRunner
 
 from motionbev_core.bag_segment import (
@@ -49,10 +50,7 @@ from motionbev_core.odometry import pose_from_xyzrpy
 from motionbev_core.scan import Scan
 from motionbev_core.segmenter import Segmenter
 
-SHARED = Path(__file__).resolve().parents[1].parent / "shared"
-OUSTER_MCAP = SHARED / "data" / "pointcloudset-ouster-os1-mcap" / "test.mcap"
 OUSTER_FIELDS = ["x", "y", "z", "intensity", "t", "reflectivity", "ring", "noise", "range"]
-KITTI_SEQ = SHARED / "data" / "semantickitti-seq00-frames000-009" / "sequences" / "00"
 N_FRAMES = 10
 # Runtime config of the tests: hdl64 grid bounds (as the model was exported), one torch thread.
 RUNTIME = MotionBEVConfig().with_overrides(model={"num_threads": 1})

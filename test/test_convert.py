@@ -24,16 +24,13 @@ from bag_helpers import (
 )
 from rosbags.highlevel import AnyReader
 from rosbags.interfaces import QosDurability
+from shared_data import DATA, KITTI_SEQ, OUSTER_MCAP
 from typer.testing import CliRunner
 
 from motionbev_core.cli_bags import register
 from motionbev_core.convert import KITTI_EPOCH_NS, convert_bag, kitti_to_bag
 from motionbev_core.datasets.semantickitti import KittiSequence, write_sequence
 from motionbev_core.errors import BagError
-
-SHARED = Path(__file__).resolve().parents[1].parent / "shared"
-OUSTER_MCAP = SHARED / "data" / "pointcloudset-ouster-os1-mcap" / "test.mcap"
-KITTI_SEQ = SHARED / "data" / "semantickitti-seq00-frames000-009" / "sequences" / "00"
 
 
 @pytest.fixture(scope="module")
@@ -231,7 +228,7 @@ def test_cloud_topic_names_survive(tmp_path, frames):
     assert topics[CLOUD_TOPIC][:2] == topics["/points2"][:2] == (POINTCLOUD2, len(frames))
 
 
-NEBULA_VLP16 = SHARED / "data" / "nebula-velodyne-rosbag2" / "vlp16" / "1673400471837873222"
+NEBULA_VLP16 = DATA / "nebula-velodyne-rosbag2" / "vlp16" / "1673400471837873222"
 
 
 @pytest.mark.skipif(not NEBULA_VLP16.is_dir(), reason="shared Nebula bag is absent")
