@@ -33,6 +33,10 @@ from .grid import PolarGrid
 from .scan import check_pose
 
 
+def is_time_jump(last_stamp_ns: int | None, stamp_ns: int, max_gap_s: float) -> bool:
+    """A stamp going back (a looping bag) or a gap above ``max_gap_s``: the window restarts."""
+    return last_stamp_ns is not None and not 0 < stamp_ns - last_stamp_ns <= max_gap_s * 1e9
+
 @dataclass
 class MotionOutput:
     """Motion channels of one pushed scan."""

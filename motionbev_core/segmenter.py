@@ -21,7 +21,7 @@ from .config import MotionBEVConfig
 from .errors import ModelConfigError, PoseError
 from .grid import PolarGrid, PolarProjection
 from .model.modelfile import LoadedModel, load_model
-from .motion import MotionWindow
+from .motion import MotionWindow, is_time_jump
 from .scan import LABEL_UNKNOWN, Result, Scan
 
 WEIGHTS_DIR = Path(__file__).resolve().parent / "weights"
@@ -153,8 +153,7 @@ class Segmenter:
 
     def is_time_jump(self, stamp_ns: int) -> bool:
         """Would a scan at ``stamp_ns`` restart the window (stamp going back, or a gap)?"""
-        last = self._last_stamp_ns
-        return last is not None and not 0 < stamp_ns - last <= self.cfg.motion.max_gap_s * 1e9
+        return is_time_jump(self._last_stamp_ns, stamp_ns, self.cfg.motion.max_gap_s)
 
     def warmup(self, runs: int = 2) -> None:
         """Label a dummy scan so the first real scans are not slow (TorchScript optimises on

@@ -27,7 +27,7 @@ from ..config import MotionBEVConfig
 from ..datasets.semantickitti import KittiSequence, mos_classes
 from ..errors import DatasetError
 from ..grid import PolarGrid
-from ..motion import MotionWindow
+from ..motion import MotionWindow, is_time_jump
 from .augment import sample_augment
 from .config import AugmentConfig
 from .targets import NUM_CLASSES, voxel_targets
@@ -78,13 +78,12 @@ def motion_frames(seq: KittiSequence,
     if not seq.has_labels:
         raise DatasetError(f"{seq.seq_dir}: training needs labels/ (none found)")
     window = MotionWindow(runtime.motion, runtime.grid)
-    max_gap_ns = runtime.motion.max_gap_s * 1e9
     last_stamp = None
     for frame in seq:
         finite = np.isfinite(frame.points[:, :3]).all(axis=1)
         points, labels = frame.points[finite], frame.labels[finite]
-        gap = None if last_stamp is None else frame.stamp_ns - last_stamp
-        outputs = window.reset() if gap is not None and not 0 < gap <= max_gap_ns else []
+        jump = is_time_jump(last_stamp, frame.stamp_ns, runtime.motion.max_gap_s)
+        outputs = window.reset() if jump else []
         last_stamp = frame.stamp_ns
         token = (frame.name, points, labels, int((~finite).sum()))
         outputs += window.push(points[:, :3], frame.pose, token=token)
