@@ -73,8 +73,9 @@ class NetworkPredictor:
         batch = torch.zeros(len(index), dtype=torch.int64, device=dev)
         with torch.inference_mode():
             logits = self.model.module(feat, motion, index, batch, 1).float()
-            prob = torch.softmax(logits, dim=1)[:, 1]
-            pred = logits.argmax(dim=1).to(torch.uint8)
+            margin = logits[:, 1] - logits[:, 0]
+            prob = torch.sigmoid(margin)          # = softmax(logits)[:, 1]
+            pred = (margin > 0).to(torch.uint8)   # = argmax, a tie going to static
         return pred.cpu().numpy(), prob.cpu().numpy()
 
 
