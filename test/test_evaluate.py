@@ -184,6 +184,20 @@ def test_evaluate_dirs_accepts_benchmark_root(gt_seq):
     assert from_root.n_frames == 3
 
 
+def test_evaluate_dirs_sums_several_sequences(gt_seq, tmp_path):
+    seq_dir, pred_dir, frames, preds = gt_seq
+    other = write_sequence(tmp_path / "gt" / "sequences" / "09", frames[:2], [0.0, 0.1])
+    for i, pred in enumerate(preds[:2]):
+        write_predictions(pred_dir.parents[2], "09", i, 1 - (pred == 1))   # flipped
+    both = evaluate_dirs([seq_dir, other], pred_dir.parents[2])
+    first = evaluate_dirs(seq_dir, pred_dir.parents[2])
+    second = evaluate_dirs(other, pred_dir.parents[2])
+    assert both.n_frames == 5
+    np.testing.assert_array_equal(both.scores[API].confusion,
+                                  first.scores[API].confusion + second.scores[API].confusion)
+    assert both.iou_moving != first.iou_moving
+
+
 def test_evaluate_dirs_missing_prediction(gt_seq):
     seq_dir, pred_dir, _, _ = gt_seq
     (pred_dir / "000001.label").unlink()
