@@ -324,8 +324,11 @@ def ros_args(params: dict[str, Any], params_file: Path | None = None) -> list[st
 
 def start_node(domain_id: int, params: dict[str, Any], command: list[str] | None = None,
                params_file: Path | None = None) -> subprocess.Popen:
-    """Start motionbev_node (default: ``python -m motionbev_ros.node``) as a subprocess."""
-    command = command or [sys.executable, "-m", "motionbev_ros.node"]
+    """Start motionbev_node as a subprocess: by default the installed console script next to
+    this interpreter (what ``ros2 run`` starts after colcon), else ``python -m``."""
+    script = Path(sys.executable).parent / "motionbev_node"
+    command = command or ([str(script)] if script.is_file() else
+                          [sys.executable, "-m", "motionbev_ros.node"])
     return subprocess.Popen(command + ros_args(params, params_file), env=node_env(domain_id),
                             cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                             start_new_session=True)
