@@ -3,8 +3,9 @@
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from pathlib import Path
-from typing import Annotated
+from typing import TYPE_CHECKING, Annotated
 
 import typer
 
@@ -21,6 +22,9 @@ from .cli_common import (
     runtime_config,
     stage_table,
 )
+
+if TYPE_CHECKING:
+    from .segmenter import Segmenter
 
 app = typer.Typer(add_completion=False, no_args_is_help=True, pretty_exceptions_enable=False,
                   help="Online LiDAR moving-object segmentation (MotionBEV).")
@@ -90,7 +94,7 @@ def evaluate(gt: Annotated[list[Path], typer.Option(help="sequence folder with l
     console.print(rows_table(f"{names} vs {pred}: {report.n_frames} frames", report.to_rows()))
 
 
-def _segment_kitti(seq_dir: Path, out: Path, build: object, title: str) -> None:
+def _segment_kitti(seq_dir: Path, out: Path, build: Callable[[], Segmenter], title: str) -> None:
     """Shared body of ``kitti`` and ``baseline``: segment, write predictions, print IoU."""
     from .datasets.semantickitti import KittiSequence
     from .evaluate import MosConfusion

@@ -83,12 +83,7 @@ def convert_kitti(
     force: Force = False,
 ) -> None:
     """SemanticKITTI sequence -> rosbag2 with /points (PointCloud2) and /odom (Odometry)."""
-    with one_line_errors():
-        from .convert import kitti_to_bag
-
-        with progress("converting") as on_progress:
-            summary = kitti_to_bag(seq_dir, out_bag, storage, force, on_progress)
-    _print_convert_summary(summary)
+    _convert("kitti_to_bag", seq_dir, out_bag, storage, force)
 
 
 def convert_bag(
@@ -99,11 +94,16 @@ def convert_bag(
     force: Force = False,
 ) -> None:
     """Any readable bag -> rosbag2 (ROS 1 messages converted to ROS 2 CDR)."""
+    _convert("convert_bag", in_bag, out_bag, storage, force)
+
+
+def _convert(converter: str, src: Path, out_bag: Path, storage: str, force: bool) -> None:
+    """Run a converter of ``convert`` (imported late: it pulls in rosbags) with a progress bar."""
     with one_line_errors():
-        from .convert import convert_bag as run_convert
+        from . import convert
 
         with progress("converting") as on_progress:
-            summary = run_convert(in_bag, out_bag, storage, force, on_progress)
+            summary = getattr(convert, converter)(src, out_bag, storage, force, on_progress)
     _print_convert_summary(summary)
 
 

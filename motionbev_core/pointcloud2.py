@@ -20,7 +20,7 @@ from typing import Any, Protocol
 import numpy as np
 
 from .errors import CloudFormatError, ScanError
-from .scan import LABEL_MOVING, LABEL_STATIC, LABEL_UNKNOWN, Result, Scan
+from .scan import LABEL_MOVING, LABEL_STATIC, LABEL_UNKNOWN, Result, Scan, output_masks
 
 # PointField datatype -> numpy type code (byte order added per cloud).
 DATATYPES: dict[int, str] = {1: "i1", 2: "u1", 3: "i2", 4: "u2", 5: "i4", 6: "u4", 7: "f4", 8: "f8"}
@@ -278,10 +278,8 @@ def split_records(
         raise CloudFormatError(f"label has values outside {{0, 1, 255}}: {np.unique(label[bad])}")
     if valid is None:
         valid = valid_xyz(xyz_of(records))
-    static = label == LABEL_STATIC
-    if static_includes_out_of_range:
-        static |= label == LABEL_UNKNOWN
-    return np.flatnonzero(valid & (label == LABEL_MOVING)), np.flatnonzero(valid & static)
+    moving, static = output_masks(label, valid, static_includes_out_of_range)
+    return np.flatnonzero(moving), np.flatnonzero(static)
 
 
 def message_factory(cloud_cls: Any, field_cls: Any, header_cls: Any, time_cls: Any,

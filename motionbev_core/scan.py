@@ -78,14 +78,22 @@ class Result:
 
     @property
     def moving_mask(self) -> np.ndarray:
-        return self.label == LABEL_MOVING
+        return output_masks(self.label, self.scan.finite)[0]
 
     def static_mask(self, include_out_of_range: bool = True) -> np.ndarray:
         """Points for the static cloud; optionally the finite points outside the grid too."""
-        mask = self.label == LABEL_STATIC
-        if include_out_of_range:
-            mask |= (self.label == LABEL_UNKNOWN) & self.scan.finite
-        return mask
+        return output_masks(self.label, self.scan.finite, include_out_of_range)[1]
+
+
+def output_masks(label: np.ndarray, valid: np.ndarray,
+                 static_includes_out_of_range: bool = True) -> tuple[np.ndarray, np.ndarray]:
+    """The split of DESIGN.md: (moving, static) bool masks. Moving = valid points labelled 1;
+    static = valid points labelled 0, plus valid unknown (outside the grid) ones when asked.
+    Invalid points are in neither; the two are disjoint."""
+    static = label == LABEL_STATIC
+    if static_includes_out_of_range:
+        static |= label == LABEL_UNKNOWN
+    return valid & (label == LABEL_MOVING), valid & static
 
 
 def check_pose(pose: np.ndarray, tol: float = 1e-3) -> np.ndarray:

@@ -12,12 +12,12 @@ from std_msgs.msg import Header
 from motionbev_core.pointcloud2 import message_factory
 
 
-def _byte_array(data: np.ndarray) -> array.array:
+def byte_array(data: np.ndarray) -> array.array:
     """``array.array('B')`` filled from the buffer: assigning a numpy array to an rclpy
     message field is orders of magnitude slower."""
     buf = array.array("B")
-    buf.frombytes(memoryview(np.ascontiguousarray(data, dtype=np.uint8)))
+    buf.frombytes(memoryview(np.ascontiguousarray(data)).cast("B"))
     return buf
 
 
-rclpy_cloud = message_factory(PointCloud2, PointField, Header, Time, data_type=_byte_array)
+rclpy_cloud = message_factory(PointCloud2, PointField, Header, Time, data_type=byte_array)

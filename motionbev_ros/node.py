@@ -13,7 +13,6 @@ pose_source=odometry); out ``~/labeled``, ``~/moving``, ``~/static`` (PointCloud
 
 from __future__ import annotations
 
-import array
 import sys
 import threading
 import time
@@ -35,7 +34,7 @@ from motionbev_core.pointcloud2 import result_clouds, to_scan
 from motionbev_core.scan import Result, Scan
 from motionbev_core.segmenter import Segmenter
 
-from .cloud_factory import rclpy_cloud
+from .cloud_factory import byte_array, rclpy_cloud
 from .diagnostics import NodeStats, ThrottledLog, diagnostic_array
 from .params import PARAM_FIELDS, build_config, declare, lidar_to_base_matrix
 from .pose_input import KissIcpPoses, OdometryPoses, odometry_msg
@@ -245,9 +244,7 @@ def motion_image_msg(image: np.ndarray, header: Any) -> Image:
     """sensor_msgs/Image 32FC1 (rows = rho bins, near first; columns = phi bins)."""
     msg = Image(header=header, height=image.shape[0], width=image.shape[1], encoding="32FC1",
                 is_bigendian=False, step=image.shape[1] * 4)
-    buf = array.array("B")
-    buf.frombytes(memoryview(np.ascontiguousarray(image, dtype="<f4")).cast("B"))
-    msg.data = buf
+    msg.data = byte_array(image.astype("<f4", copy=False))
     return msg
 
 
