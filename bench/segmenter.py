@@ -22,7 +22,7 @@ import torch
 from torch.utils.flop_counter import FlopCounterMode
 
 from motionbev_core.config import load_preset
-from motionbev_core.datasets.synthetic import simulate_sequence
+from motionbev_core.sim.sequence import simulate_sequence
 from motionbev_core.model.arch import get_preset
 from motionbev_core.model.modelfile import config_for_arch, export_model
 from motionbev_core.model.network import (

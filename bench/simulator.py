@@ -20,9 +20,9 @@ import time  # noqa: E402
 
 import numpy as np  # noqa: E402
 
-from motionbev_core.datasets.sim_scene import build_scenario  # noqa: E402
-from motionbev_core.datasets.sim_sensors import SENSORS, SWEEP_PERIOD_S  # noqa: E402
-from motionbev_core.datasets.synthetic import frame_rng, render_sweep  # noqa: E402
+from motionbev_core.sim.scene import build_scenario  # noqa: E402
+from motionbev_core.sim.sensors import SENSORS, SWEEP_PERIOD_S  # noqa: E402
+from motionbev_core.sim.sequence import frame_rng, render_sweep  # noqa: E402
 
 
 def main() -> None:

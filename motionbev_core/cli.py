@@ -203,7 +203,7 @@ def simulate(out: Path,
                                                     "i]))")] = 0) -> None:
     """Write simulated SemanticKITTI-format sequences (labels include moving agents)."""
     with one_line_errors():
-        from .datasets.synthetic import simulate as run_simulation
+        from .sim.sequence import simulate as run_simulation
 
         done = 0
         with progress(f"simulating {sensor}") as on_progress:

@@ -1,6 +1,6 @@
 """Vectorised ray casting against analytic primitives with a depth buffer.
 
-Rays are a [rows, columns] fan (see ``sim_sensors.RayFan``) expressed in the *caster
+Rays are a [rows, columns] fan (see ``sensors.RayFan``) expressed in the *caster
 frame*: world axes, origin at the sensor position at the scan stamp. Every column fires
 from its own origin with its own directions, so a moving sensor skews the scan.
 

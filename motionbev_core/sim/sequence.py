@@ -1,7 +1,7 @@
 """LiDAR scene simulator: labelled SemanticKITTI-style sequences of procedural streets.
 
-``simulate_sequence`` ray-casts a sensor model (``sim_sensors``) on a generated street
-scenario (``sim_scene``) with the depth-buffer caster (``sim_raycast``), sweep by sweep.
+``simulate_sequence`` ray-casts a sensor model (``sensors``) on a generated street
+scenario (``scene``) with the depth-buffer caster (``raycast``), sweep by sweep.
 
 Frames and time:
 - Sweep k is stamped ``k * 0.1 s``; its rays fire from 0.05 s before to 0.05 s after the
@@ -28,10 +28,10 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import ConfigError
-from .semantickitti import write_sequence
-from .sim_raycast import Hits, Rays, Shapes, cast, wrap_angle
-from .sim_scene import MOVING_CLASS, MOVING_SPEED, VEGETATION, Scenario, build_scenario
-from .sim_sensors import (
+from ..datasets.semantickitti import write_sequence
+from .raycast import Hits, Rays, Shapes, cast, wrap_angle
+from .scene import MOVING_CLASS, MOVING_SPEED, VEGETATION, Scenario, build_scenario
+from .sensors import (
     SWEEP_PERIOD_S,
     RayFan,
     SensorModel,

@@ -7,10 +7,10 @@ from functools import cache
 import numpy as np
 import pytest
 
-import motionbev_core.datasets.sim_raycast as sim_raycast
+import motionbev_core.sim.raycast as sim_raycast
 from motionbev_core.datasets.semantickitti import KittiSequence
-from motionbev_core.datasets.sim_raycast import BOX, CYLINDER
-from motionbev_core.datasets.sim_scene import (
+from motionbev_core.sim.raycast import BOX, CYLINDER
+from motionbev_core.sim.scene import (
     BUILDING,
     MOVING_CLASS,
     MOVING_SPEED,
@@ -21,8 +21,8 @@ from motionbev_core.datasets.sim_scene import (
     Scenario,
     build_scenario,
 )
-from motionbev_core.datasets.sim_sensors import SENSORS, SWEEP_PERIOD_S, get_sensor
-from motionbev_core.datasets.synthetic import (
+from motionbev_core.sim.sensors import SENSORS, SWEEP_PERIOD_S, get_sensor
+from motionbev_core.sim.sequence import (
     KITTI_TR,
     SimFrame,
     frame_rng,

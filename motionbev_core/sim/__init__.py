@@ -1,0 +1,1 @@
+"""The procedural LiDAR street simulator: scenes, sensor models, ray casting, sequences."""
