@@ -22,7 +22,6 @@ import torch
 from torch.utils.flop_counter import FlopCounterMode
 
 from motionbev_core.config import load_preset
-from motionbev_core.sim.sequence import simulate_sequence
 from motionbev_core.model.arch import get_preset
 from motionbev_core.model.modelfile import config_for_arch, export_model
 from motionbev_core.model.network import (
@@ -33,6 +32,7 @@ from motionbev_core.model.network import (
 )
 from motionbev_core.scan import Scan
 from motionbev_core.segmenter import BUNDLED_MODELS, WEIGHTS_DIR, Segmenter
+from motionbev_core.sim.sequence import simulate_sequence
 
 
 def model_file(arch_name: str, folder: Path) -> tuple[Path, str]:

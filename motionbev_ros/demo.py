@@ -37,11 +37,11 @@ from motionbev_core.config import load_preset
 from motionbev_core.convert import KITTI_CLOUD_TOPIC, KITTI_EPOCH_NS, KITTI_ODOM_TOPIC, kitti_to_bag
 from motionbev_core.datasets.rosbag import POINTCLOUD2, BagReader
 from motionbev_core.datasets.semantickitti import MOS_MOVING, KittiSequence, mos_classes
-from motionbev_core.sim.sequence import write_simulated_sequence
 from motionbev_core.errors import ModelConfigError, MotionBEVError
 from motionbev_core.evaluate import MosConfusion
 from motionbev_core.render_bag import LabeledFrame, gt_frame_index, labeled_frames, render_frame
 from motionbev_core.scan import LABEL_MOVING
+from motionbev_core.sim.sequence import write_simulated_sequence
 
 from .ros_env import loopback_env
 

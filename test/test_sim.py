@@ -9,6 +9,7 @@ import pytest
 
 import motionbev_core.sim.raycast as sim_raycast
 from motionbev_core.datasets.semantickitti import KittiSequence
+from motionbev_core.errors import ConfigError
 from motionbev_core.sim.raycast import BOX, CYLINDER
 from motionbev_core.sim.scene import (
     BUILDING,
@@ -31,7 +32,6 @@ from motionbev_core.sim.sequence import (
     simulate_sequence,
     write_simulated_sequence,
 )
-from motionbev_core.errors import ConfigError
 
 MOVING_IDS = set(MOVING_CLASS.values())
 

@@ -27,8 +27,8 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import ConfigError
 from ..datasets.semantickitti import write_sequence
+from ..errors import ConfigError
 from .raycast import Hits, Rays, Shapes, cast, wrap_angle
 from .scene import MOVING_CLASS, MOVING_SPEED, VEGETATION, Scenario, build_scenario
 from .sensors import (
