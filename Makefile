@@ -2,7 +2,7 @@
 # (Python 3.11 + pip): a virtual environment in .venv with the pinned requirements.
 VENV ?= .venv
 BIN := $(VENV)/bin
-STAMP := $(VENV)/.installed-$(shell cat requirements.txt requirements-dev.txt setup.py | cksum | cut -d' ' -f1)
+STAMP := $(VENV)/.installed-$(shell cat requirements.txt requirements-dev.txt requirements-nodeps.txt setup.py | cksum | cut -d' ' -f1)
 PYTEST_ARGS ?=
 
 .PHONY: setup test demo bench lint clean
@@ -11,6 +11,7 @@ $(STAMP):
 	python3 -m venv $(VENV)
 	$(BIN)/pip install -q --upgrade pip
 	$(BIN)/pip install -q -r requirements-dev.txt
+	$(BIN)/pip install -q --no-deps -r requirements-nodeps.txt
 	$(BIN)/pip install -q --no-deps --no-build-isolation -e .
 	rm -f $(VENV)/.installed-*
 	touch $@
