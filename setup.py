@@ -36,7 +36,7 @@ setup(
     python_requires=">=3.10",
     entry_points={
         "console_scripts": [
-            "motionbev = motionbev_core.cli:main",
+            "motionbev = motionbev_core.cli.main:main",
             "motionbev_node = motionbev_ros.node:main",
         ],
     },

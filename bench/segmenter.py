@@ -24,12 +24,7 @@ from torch.utils.flop_counter import FlopCounterMode
 from motionbev_core.config import load_preset
 from motionbev_core.model.arch import get_preset
 from motionbev_core.model.modelfile import config_for_arch, export_model
-from motionbev_core.model.network import (
-    MotionBEVNet,
-    column_max,
-    occupied_columns,
-    scatter_image,
-)
+from motionbev_core.model.network import MotionBEVNet, column_max, occupied_columns, scatter_image
 from motionbev_core.scan import Scan
 from motionbev_core.segmenter import BUNDLED_MODELS, WEIGHTS_DIR, Segmenter
 from motionbev_core.sim.sequence import simulate_sequence

@@ -24,13 +24,13 @@ from pathlib import Path
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
-from .config import MotionBEVConfig
-from .datasets.semantickitti import KittiSequence
-from .errors import DatasetError
-from .evaluate import MosConfusion, MosReport
-from .grid import PolarProjection
-from .segmenter import Segmenter
-from .sequence_run import segment_sequence
+from motionbev_core.config import MotionBEVConfig
+from motionbev_core.errors import DatasetError
+from motionbev_core.evaluate import MosConfusion, MosReport
+from motionbev_core.grid import PolarProjection
+from motionbev_core.io.semantickitti import KittiSequence
+from motionbev_core.segmenter import Segmenter
+from motionbev_core.tools.run import segment_sequence
 
 NEIGHBOURS = ((0, 1), (1, -1), (1, 0), (1, 1))   # half of the 8-neighbourhood
 

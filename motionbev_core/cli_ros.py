@@ -18,10 +18,10 @@ import typer
 from rich.table import Table
 from rich.text import Text
 
-from .cli_common import Mode, console, err_console, one_line_errors
+from motionbev_core.cli.common import Mode, console, err_console, one_line_errors
 
 if TYPE_CHECKING:
-    from motionbev_ros.demo import DemoSummary
+    from motionbev_ros.tools.demo import DemoSummary
 
 Force = Annotated[bool, typer.Option("--force", help="overwrite OUT if it exists")]
 Storage = Annotated[str, typer.Option(help="output storage: mcap or sqlite3")]
@@ -35,9 +35,9 @@ def register(app: typer.Typer) -> None:
 
 
 def _ros_module(name: str) -> ModuleType:
-    """Import ``motionbev_ros.<name>``; without rclpy, one line and exit code 2."""
+    """Import ``motionbev_ros.tools.<name>``; without rclpy, one line and exit code 2."""
     try:
-        return importlib.import_module(f"motionbev_ros.{name}")
+        return importlib.import_module(f"motionbev_ros.tools.{name}")
     except ImportError as exc:
         err_console.print(Text("error: ", style="red") + Text(
             f"this command needs ROS 2 Jazzy's rclpy ({exc}); source a ROS 2 install or "
@@ -180,8 +180,8 @@ def render(
 ) -> None:
     """Draw one labelled frame from above: static grey / moving red, or TP/FP/FN with GT."""
     with one_line_errors():
-        from .errors import ConfigError
-        from .render_bag import bag_frame, is_sequence, render_frame, sequence_frame
+        from motionbev_core.errors import ConfigError
+        from motionbev_core.tools.render import bag_frame, is_sequence, render_frame, sequence_frame
 
         if is_sequence(source):
             if pred is None:

@@ -13,7 +13,7 @@ from typing import Any, Literal
 import yaml
 from pydantic import BaseModel, ConfigDict, ValidationError, model_validator
 
-from .errors import ConfigError
+from motionbev_core.errors import ConfigError
 
 PRESET_DIR = Path(__file__).resolve().parent / "sensors"
 

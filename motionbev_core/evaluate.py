@@ -26,7 +26,8 @@ from pathlib import Path
 
 import numpy as np
 
-from .datasets.semantickitti import (
+from motionbev_core.errors import ConfigError, DatasetError
+from motionbev_core.io.semantickitti import (
     MOS_IGNORE,
     MOS_MOVING,
     MOS_STATIC,
@@ -36,8 +37,7 @@ from .datasets.semantickitti import (
     read_points,
     read_prediction_file,
 )
-from .errors import ConfigError, DatasetError
-from .scan import LABEL_MOVING, LABEL_STATIC, LABEL_UNKNOWN
+from motionbev_core.scan import LABEL_MOVING, LABEL_STATIC, LABEL_UNKNOWN
 
 CONVENTIONS = ("semantic-kitti-api", "reference")
 RANGE_BAND_EDGES_M = (0.0, 10.0, 20.0, 30.0, 50.0, np.inf)

@@ -11,8 +11,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .config import GridConfig
-from .errors import ScanError
+from motionbev_core.config import GridConfig
+from motionbev_core.errors import ScanError
 
 FEATURE_NAMES = ("off_rho", "off_phi", "off_z", "rho", "phi", "z", "x", "y", "intensity")
 

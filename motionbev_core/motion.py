@@ -27,10 +27,10 @@ from typing import Any, Protocol
 import numpy as np
 import torch
 
-from .config import GridConfig, MotionConfig, MotionImageConfig
-from .errors import ConfigError, ScanError
-from .grid import PolarGrid
-from .scan import check_pose
+from motionbev_core.config import GridConfig, MotionConfig, MotionImageConfig
+from motionbev_core.errors import ConfigError, ScanError
+from motionbev_core.grid import PolarGrid
+from motionbev_core.scan import check_pose
 
 
 def is_time_jump(last_stamp_ns: int | None, stamp_ns: int, max_gap_s: float) -> bool:

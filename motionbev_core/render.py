@@ -10,7 +10,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from .scan import LABEL_MOVING, LABEL_STATIC  # noqa: E402
+from motionbev_core.scan import LABEL_MOVING, LABEL_STATIC
 
 COLOURS = {
     "static": (0.62, 0.62, 0.62),

@@ -7,7 +7,7 @@ from typing import Any
 
 import numpy as np
 
-from .errors import PoseError, ScanError
+from motionbev_core.errors import PoseError, ScanError
 
 LABEL_STATIC = 0
 LABEL_MOVING = 1
@@ -76,24 +76,6 @@ class Result:
     timings_ms: dict[str, float] = field(default_factory=dict)
     motion_bev: np.ndarray | None = None  # float32 [rho_bins, phi_bins] max motion, on request
 
-    @property
-    def moving_mask(self) -> np.ndarray:
-        return output_masks(self.label, self.scan.finite)[0]
-
-    def static_mask(self, include_out_of_range: bool = True) -> np.ndarray:
-        """Points for the static cloud; optionally the finite points outside the grid too."""
-        return output_masks(self.label, self.scan.finite, include_out_of_range)[1]
-
-
-def output_masks(label: np.ndarray, valid: np.ndarray,
-                 static_includes_out_of_range: bool = True) -> tuple[np.ndarray, np.ndarray]:
-    """The split of DESIGN.md: (moving, static) bool masks. Moving = valid points labelled 1;
-    static = valid points labelled 0, plus valid unknown (outside the grid) ones when asked.
-    Invalid points are in neither; the two are disjoint."""
-    static = label == LABEL_STATIC
-    if static_includes_out_of_range:
-        static |= label == LABEL_UNKNOWN
-    return valid & (label == LABEL_MOVING), valid & static
 
 
 def check_pose(pose: np.ndarray, tol: float = 1e-3) -> np.ndarray:

@@ -17,12 +17,12 @@ from typing import Protocol
 import numpy as np
 import torch
 
-from .config import MotionBEVConfig
-from .errors import ModelConfigError, PoseError
-from .grid import PolarGrid, PolarProjection
-from .model.modelfile import LoadedModel, load_model
-from .motion import MotionWindow, is_time_jump
-from .scan import LABEL_UNKNOWN, Result, Scan
+from motionbev_core.config import MotionBEVConfig
+from motionbev_core.errors import ModelConfigError, PoseError
+from motionbev_core.grid import PolarGrid, PolarProjection
+from motionbev_core.model.modelfile import LoadedModel, load_model
+from motionbev_core.motion import MotionWindow, is_time_jump
+from motionbev_core.scan import LABEL_UNKNOWN, Result, Scan
 
 WEIGHTS_DIR = Path(__file__).resolve().parent / "weights"
 BUNDLED_MODELS = {"delayed": "motionbev-lite-delayed.pt", "no_delay": "motionbev-lite-no-delay.pt"}

@@ -1,4 +1,4 @@
-"""rclpy PointCloud2 factory for :func:`motionbev_core.pointcloud2.encode`."""
+"""rclpy PointCloud2 factory for :func:`motionbev_core.io.pointcloud2.encode`."""
 
 from __future__ import annotations
 
@@ -9,7 +9,7 @@ from builtin_interfaces.msg import Time
 from sensor_msgs.msg import PointCloud2, PointField
 from std_msgs.msg import Header
 
-from motionbev_core.pointcloud2 import message_factory
+from motionbev_core.io.pointcloud2 import message_factory
 
 
 def byte_array(data: np.ndarray) -> array.array:

@@ -30,15 +30,15 @@ from rclpy.parameter import Parameter
 from sensor_msgs.msg import Image, PointCloud2
 
 from motionbev_core.errors import MotionBEVError, PoseUnavailable
-from motionbev_core.pointcloud2 import result_clouds, to_scan
+from motionbev_core.io.pointcloud2 import to_scan
+from motionbev_core.outputs import result_clouds
 from motionbev_core.scan import Result, Scan
 from motionbev_core.segmenter import Segmenter
-
-from .cloud_factory import byte_array, rclpy_cloud
-from .diagnostics import NodeStats, ThrottledLog, diagnostic_array
-from .params import PARAM_FIELDS, build_config, declare, lidar_to_base_matrix
-from .pose_input import KissIcpPoses, OdometryPoses, odometry_msg
-from .qos import diagnostics_qos, odom_qos, output_qos, points_qos
+from motionbev_ros.cloud_factory import byte_array, rclpy_cloud
+from motionbev_ros.diagnostics import NodeStats, ThrottledLog, diagnostic_array
+from motionbev_ros.params import PARAM_FIELDS, build_config, declare, lidar_to_base_matrix
+from motionbev_ros.pose_input import KissIcpPoses, OdometryPoses, odometry_msg
+from motionbev_ros.qos import diagnostics_qos, odom_qos, output_qos, points_qos
 
 NODE_NAME = "motionbev"
 EXIT_STARTUP_ERROR = 2

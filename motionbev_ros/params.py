@@ -26,7 +26,7 @@ from motionbev_core.config import (
     preset_names,
 )
 from motionbev_core.errors import ConfigError
-from motionbev_core.odometry import pose_from_xyzrpy
+from motionbev_core.transforms import pose_from_xyzrpy
 
 # The config field that sensor_preset names: it selects the preset, it is not an override.
 PRESET_FIELD = "sensor.name"

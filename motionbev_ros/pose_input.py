@@ -1,8 +1,8 @@
 """Pose sources of the node: odometry paired by stamp, or KISS-ICP in-process.
 
-Pairing logic lives in the core (:class:`motionbev_core.odometry.PoseInterpolator`); this module
-only adds the thread hand-over: the odometry callback adds poses, the worker waits (bounded) for
-a bracketing one.
+Pairing logic lives in the core (:class:`~motionbev_core.poses.interpolate.PoseInterpolator`);
+this module only adds the thread hand-over: the odometry callback adds poses, the worker
+waits (bounded) for a bracketing one.
 """
 
 from __future__ import annotations
@@ -15,13 +15,9 @@ import numpy as np
 from geometry_msgs.msg import Point, Pose, PoseWithCovariance, Quaternion
 from nav_msgs.msg import Odometry
 
-from motionbev_core.odometry import (
-    KissIcpOdometry,
-    PoseInterpolator,
-    PoseNotYetAvailable,
-    pose_from_msg,
-    quat_from_matrix,
-)
+from motionbev_core.poses.interpolate import PoseInterpolator, PoseNotYetAvailable, pose_from_msg
+from motionbev_core.poses.kiss_icp import KissIcpOdometry
+from motionbev_core.transforms import quat_from_matrix
 
 _NS = 1_000_000_000
 

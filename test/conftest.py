@@ -3,7 +3,7 @@
 from pathlib import Path
 
 import pytest
-from shared_data import SHARED
+from helpers.shared_data import SHARED
 
 
 @pytest.fixture(scope="session")

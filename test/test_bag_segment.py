@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 import torch
 import typer
-from bag_helpers import (
+from helpers.bags import (
     CLOUD_FRAME,
     CLOUD_TOPIC,
     KINDS,
@@ -25,30 +25,29 @@ from bag_helpers import (
     truncate,
     write_bag,
 )
+from helpers.shared_data import KITTI_SEQ, OUSTER_MCAP
 from rosbags.highlevel import AnyReader
-from shared_data import KITTI_SEQ, OUSTER_MCAP
 from typer.testing import CliRunner
 
-from motionbev_core.bag_segment import (
-    MOS_ODOM_TOPIC,
-    MOS_TOPICS,
+from motionbev_core.cli.bags import register
+from motionbev_core.config import MotionBEVConfig
+from motionbev_core.errors import BagError
+from motionbev_core.io.bag_reader import BagReader
+from motionbev_core.model.arch import get_preset
+from motionbev_core.model.modelfile import export_model
+from motionbev_core.model.network import MotionBEVNet
+from motionbev_core.outputs import MOS_ODOM_TOPIC, MOS_TOPICS
+from motionbev_core.scan import Scan
+from motionbev_core.segmenter import Segmenter
+from motionbev_core.tools.bag import (
     BagSegmentJob,
     BagSummary,
     OdometryPoses,
     select_cloud_topic,
     select_pose_topic,
 )
-from motionbev_core.cli_bags import register
-from motionbev_core.config import MotionBEVConfig
-from motionbev_core.convert import kitti_to_bag
-from motionbev_core.datasets.rosbag import BagReader
-from motionbev_core.errors import BagError
-from motionbev_core.model.arch import get_preset
-from motionbev_core.model.modelfile import export_model
-from motionbev_core.model.network import MotionBEVNet
-from motionbev_core.odometry import pose_from_xyzrpy
-from motionbev_core.scan import Scan
-from motionbev_core.segmenter import Segmenter
+from motionbev_core.tools.convert import kitti_to_bag
+from motionbev_core.transforms import pose_from_xyzrpy
 
 OUSTER_FIELDS = ["x", "y", "z", "intensity", "t", "reflectivity", "ring", "noise", "range"]
 N_FRAMES = 10

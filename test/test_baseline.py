@@ -6,7 +6,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from scenes import street
+from helpers.scenes import street
 
 from motionbev_core.baseline import (
     BaselineConfig,
@@ -16,9 +16,9 @@ from motionbev_core.baseline import (
     run_baseline,
 )
 from motionbev_core.config import load_preset
-from motionbev_core.datasets.semantickitti import read_predictions, write_sequence
 from motionbev_core.errors import PoseError
 from motionbev_core.grid import PolarGrid
+from motionbev_core.io.semantickitti import read_predictions, write_sequence
 from motionbev_core.scan import LABEL_MOVING, LABEL_UNKNOWN, Scan
 
 RAW_ROAD, RAW_BUILDING, RAW_MOVING_CAR = 40, 50, 252

@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 from typer.testing import CliRunner
 
-from motionbev_core.cli import app
-from motionbev_core.datasets.semantickitti import KittiSequence, read_predictions
+from motionbev_core.cli.main import app
+from motionbev_core.io.semantickitti import KittiSequence, read_predictions
 from motionbev_core.model.modelfile import load_model
 
 runner = CliRunner(env={"COLUMNS": "200"})

@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import typer
-from bag_helpers import (
+from helpers.bags import (
     CHATTER_TOPIC,
     CLOUD_TOPIC,
     KINDS,
@@ -22,15 +22,15 @@ from bag_helpers import (
     truncate,
     write_bag,
 )
+from helpers.shared_data import DATA, KITTI_SEQ, OUSTER_MCAP
 from rosbags.highlevel import AnyReader
 from rosbags.interfaces import QosDurability
-from shared_data import DATA, KITTI_SEQ, OUSTER_MCAP
 from typer.testing import CliRunner
 
-from motionbev_core.cli_bags import register
-from motionbev_core.convert import KITTI_EPOCH_NS, convert_bag, kitti_to_bag
-from motionbev_core.datasets.semantickitti import KittiSequence, write_sequence
+from motionbev_core.cli.bags import register
 from motionbev_core.errors import BagError
+from motionbev_core.io.semantickitti import KittiSequence, write_sequence
+from motionbev_core.tools.convert import KITTI_EPOCH_NS, convert_bag, kitti_to_bag
 
 
 @pytest.fixture(scope="module")

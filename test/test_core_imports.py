@@ -11,7 +11,8 @@ ROOT = Path(__file__).resolve().parents[1]
 
 
 def test_core_modules_do_not_import_rclpy():
-    names = [m.name for m in pkgutil.walk_packages(motionbev_core.__path__, "motionbev_core.")]
+    names = [m.name for m in pkgutil.walk_packages(motionbev_core.__path__, "motionbev_core.")
+             if not m.name.endswith(".__main__")]  # __main__ runs the CLI on import
     assert "motionbev_core.segmenter" in names
     code = (
         "import importlib, sys\n"

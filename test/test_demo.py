@@ -14,15 +14,17 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from helpers.ros import REPO, export_tiny_model
 from matplotlib.image import imread
-from ros_helpers import REPO, export_tiny_model
 
-from motionbev_core.datasets.rosbag import POINTCLOUD2, BagReader
-from motionbev_core.datasets.semantickitti import KittiSequence
 from motionbev_core.errors import ModelConfigError
-from motionbev_core.pointcloud2 import decode, stamp_to_ns
+from motionbev_core.io.bag_messages import POINTCLOUD2
+from motionbev_core.io.bag_reader import BagReader
+from motionbev_core.io.pointcloud2 import decode
+from motionbev_core.io.semantickitti import KittiSequence
 from motionbev_core.render import COLOURS
 from motionbev_core.segmenter import bundled_model_path
+from motionbev_core.stamps import stamp_to_ns
 
 FRAMES = 12
 EXPECTED = FRAMES - 7  # delayed mode: the last 7 scans never complete

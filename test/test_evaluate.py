@@ -4,18 +4,18 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from helpers.shared_data import SHARED  # noqa: E402
 
-from motionbev_core.datasets.semantickitti import (
+from motionbev_core.errors import ConfigError, DatasetError
+from motionbev_core.evaluate import CONVENTIONS, TABLE_COLUMNS, MosConfusion, evaluate_dirs
+from motionbev_core.io.semantickitti import (
     predictions_dir,
     read_labels,
     read_points,
     write_predictions,
     write_sequence,
 )
-from motionbev_core.errors import ConfigError, DatasetError
-from motionbev_core.evaluate import CONVENTIONS, TABLE_COLUMNS, MosConfusion, evaluate_dirs
 
-SHARED = Path(__file__).resolve().parents[1].parent / "shared"
 SPVNAS = SHARED / "data" / "semantickitti-single-frame-spvnas"
 
 S, M, U, OUT = 40, 252, 0, 1  # raw static (road), moving car, unlabeled, outlier

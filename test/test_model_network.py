@@ -7,7 +7,7 @@ import json
 import pytest
 import torch
 import torch.nn.functional as F
-from model_helpers import TINY, random_inputs, random_net
+from helpers.models import TINY, random_inputs, random_net
 
 from motionbev_core.config import GridConfig
 from motionbev_core.errors import ConfigError

@@ -8,7 +8,7 @@ import sys
 
 import pytest
 import torch
-from model_helpers import TINY, random_inputs, random_net
+from helpers.models import TINY, random_inputs, random_net
 
 from motionbev_core.config import MotionBEVConfig
 from motionbev_core.errors import ModelConfigError

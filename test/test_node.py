@@ -17,8 +17,7 @@ from typing import Any
 import numpy as np
 import pytest
 from diagnostic_msgs.msg import DiagnosticArray
-from nav_msgs.msg import Odometry
-from ros_helpers import (
+from helpers.ros import (
     POINT_FIELDS,
     REPO,
     InProcessNode,
@@ -35,12 +34,14 @@ from ros_helpers import (
     stop_node,
     street_sequence,
 )
+from nav_msgs.msg import Odometry
 from sensor_msgs.msg import PointCloud2
 
 from motionbev_core.errors import ModelConfigError
-from motionbev_core.odometry import pose_from_xyzrpy
-from motionbev_core.pointcloud2 import decode, stamp_to_ns
+from motionbev_core.io.pointcloud2 import decode
 from motionbev_core.segmenter import bundled_model_path
+from motionbev_core.stamps import stamp_to_ns
+from motionbev_core.transforms import pose_from_xyzrpy
 from motionbev_ros.ros_env import free_domain_id
 
 OUTPUTS = ("/motionbev/labeled", "/motionbev/moving", "/motionbev/static")

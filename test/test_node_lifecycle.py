@@ -13,8 +13,7 @@ from pathlib import Path
 
 import pytest
 from diagnostic_msgs.msg import DiagnosticArray
-from nav_msgs.msg import Odometry
-from ros_helpers import (
+from helpers.ros import (
     REPO,
     Participant,
     export_tiny_model,
@@ -24,6 +23,7 @@ from ros_helpers import (
     stop_node,
     street_sequence,
 )
+from nav_msgs.msg import Odometry
 from sensor_msgs.msg import PointCloud2
 
 from motionbev_ros.ros_env import free_domain_id

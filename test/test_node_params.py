@@ -14,7 +14,7 @@ from dataclasses import replace
 import pytest
 import yaml
 from diagnostic_msgs.msg import DiagnosticStatus
-from ros_helpers import REPO
+from helpers.ros import REPO
 
 from motionbev_core.config import ModelConfig, MotionBEVConfig, load_preset
 from motionbev_core.errors import ConfigError

@@ -9,12 +9,10 @@ import numpy as np
 import pytest
 
 from motionbev_core.errors import ConfigError, PoseError, PoseUnavailable, ScanError
-from motionbev_core.odometry import (
-    KissIcpOdometry,
-    PoseInterpolator,
-    PoseNotYetAvailable,
+from motionbev_core.poses.interpolate import PoseInterpolator, PoseNotYetAvailable, pose_from_msg
+from motionbev_core.poses.kiss_icp import KissIcpOdometry
+from motionbev_core.transforms import (
     matrix_from_quat,
-    pose_from_msg,
     pose_from_odometry_fields,
     pose_from_xyzrpy,
     quat_from_matrix,

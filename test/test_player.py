@@ -13,7 +13,7 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
-from bag_helpers import (
+from helpers.bags import (
     CHATTER_TOPIC,
     CLOUD_TOPIC,
     ODOM_TOPIC,
@@ -23,29 +23,25 @@ from bag_helpers import (
     read_raw,
     street_frames,
 )
+from helpers.ros import REPO, Participant, export_tiny_model, node_env, start_node, stop_node
 from nav_msgs.msg import Odometry
 from rclpy.qos import DurabilityPolicy, ReliabilityPolicy
-from ros_helpers import (
-    REPO,
-    Participant,
-    export_tiny_model,
-    node_env,
-    start_node,
-    stop_node,
-)
 from rosbags.interfaces import QosReliability
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import PointCloud2
 from std_msgs.msg import String
 from typer.testing import CliRunner
 
-from motionbev_core.bag_segment import MOS_TOPICS, BagSegmentJob
-from motionbev_core.cli import app
+from motionbev_core.cli.main import app
 from motionbev_core.config import load_preset
-from motionbev_core.datasets.rosbag import POINTCLOUD2, BagReader
-from motionbev_core.pointcloud2 import decode, stamp_to_ns
-from motionbev_ros.player import playback_qos
+from motionbev_core.io.bag_messages import POINTCLOUD2
+from motionbev_core.io.bag_reader import BagReader
+from motionbev_core.io.pointcloud2 import decode
+from motionbev_core.outputs import MOS_TOPICS
+from motionbev_core.stamps import stamp_to_ns
+from motionbev_core.tools.bag import BagSegmentJob
 from motionbev_ros.ros_env import free_domain_id
+from motionbev_ros.tools.player import playback_qos
 
 DELAY = 7
 LABELED = "/motionbev/labeled"

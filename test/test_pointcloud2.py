@@ -13,16 +13,16 @@ import pytest
 from rosbags.typesys import Stores, get_typestore
 
 from motionbev_core.errors import CloudFormatError
-from motionbev_core.pointcloud2 import (
+from motionbev_core.io.pointcloud2 import (
     FieldSpec,
     decode,
     encode,
     rosbags_factory,
-    split_records,
-    stamp_to_ns,
     to_scan,
     valid_xyz,
 )
+from motionbev_core.outputs import split_records
+from motionbev_core.stamps import stamp_to_ns
 
 SHARED = Path(__file__).resolve().parents[1].parent / "shared"
 OUSTER_MCAP = SHARED / "data" / "pointcloudset-ouster-os1-mcap" / "test.mcap"
@@ -435,7 +435,7 @@ def test_split_records_rejects_bad_labels():
 
 
 def test_core_never_imports_rclpy():
-    code = ("import sys, motionbev_core.pointcloud2, motionbev_core.odometry; "
+    code = ("import sys, motionbev_core.io.pointcloud2, motionbev_core.poses.interpolate; "
             "sys.exit('rclpy' in sys.modules)")
     root = Path(__file__).resolve().parents[1]
     assert subprocess.run([sys.executable, "-c", code], cwd=root).returncode == 0

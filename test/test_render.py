@@ -8,18 +8,13 @@ import pytest
 from matplotlib.image import imread
 from typer.testing import CliRunner
 
-from motionbev_core.cli import app
-from motionbev_core.convert import KITTI_EPOCH_NS, kitti_to_bag
-from motionbev_core.datasets.rosbag import (
-    POINTCLOUD2,
-    BagWriter,
-    TopicSpec,
-    header_msg,
-    jazzy_typestore,
-)
-from motionbev_core.datasets.semantickitti import write_predictions, write_sequence
-from motionbev_core.pointcloud2 import encode, rosbags_factory
+from motionbev_core.cli.main import app
+from motionbev_core.io.bag_messages import POINTCLOUD2, TopicSpec, header_msg, jazzy_typestore
+from motionbev_core.io.bag_writer import BagWriter
+from motionbev_core.io.pointcloud2 import encode, rosbags_factory
+from motionbev_core.io.semantickitti import write_predictions, write_sequence
 from motionbev_core.render import COLOURS
+from motionbev_core.tools.convert import KITTI_EPOCH_NS, kitti_to_bag
 
 N = 4000                     # points per group
 GROUPS = ("tp", "fn", "fp", "static")

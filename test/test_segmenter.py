@@ -5,13 +5,14 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import torch
-from scenes import street
+from helpers.scenes import street
 
 from motionbev_core.config import MotionBEVConfig
 from motionbev_core.errors import ModelConfigError, PoseError
 from motionbev_core.model.arch import get_preset
 from motionbev_core.model.modelfile import export_model
 from motionbev_core.model.network import MotionBEVNet
+from motionbev_core.outputs import output_masks
 from motionbev_core.scan import LABEL_UNKNOWN, Scan
 from motionbev_core.segmenter import Segmenter
 
@@ -84,10 +85,10 @@ def test_unknown_points_are_255(segmenter, frames):
     assert (res.label[:7] == LABEL_UNKNOWN).all() and np.isnan(res.moving_prob[:7]).all()
     seen = segmenter.grid.project(xyz[7:]).in_grid
     assert ((res.label[7:] != LABEL_UNKNOWN) == seen).all()
-    static = res.static_mask(include_out_of_range=True)
+    moving, static = output_masks(res.label, res.scan.finite, True)
     assert static[6] and not static[:6].any()
-    assert not res.static_mask(include_out_of_range=False)[6]
-    assert not (static & res.moving_mask).any()
+    assert not output_masks(res.label, res.scan.finite, False)[1][6]
+    assert not (static & moving).any()
 
 
 def test_time_jump_and_backwards_stamp_reset_the_window(segmenter, frames):

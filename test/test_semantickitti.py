@@ -5,7 +5,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from motionbev_core.datasets.semantickitti import (
+from motionbev_core.errors import DatasetError
+from motionbev_core.io.semantickitti import (
     MOVING_RAW_IDS,
     STATIC_RAW_IDS,
     KittiSequence,
@@ -20,7 +21,6 @@ from motionbev_core.datasets.semantickitti import (
     write_predictions,
     write_sequence,
 )
-from motionbev_core.errors import DatasetError
 from motionbev_core.scan import Scan
 
 SHARED = Path(__file__).resolve().parents[1].parent / "shared"

@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 
 import motionbev_core.sim.raycast as sim_raycast
-from motionbev_core.datasets.semantickitti import KittiSequence
 from motionbev_core.errors import ConfigError
+from motionbev_core.io.semantickitti import KittiSequence
 from motionbev_core.sim.raycast import BOX, CYLINDER
 from motionbev_core.sim.scene import (
     BUILDING,

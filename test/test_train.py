@@ -12,17 +12,12 @@ import numpy as np
 import pytest
 import torch
 import yaml
-from scenes import street
+from helpers.scenes import street
 from test_baseline import write_street_sequence
 
-from motionbev_core.datasets.semantickitti import (
-    MOS_IGNORE,
-    MOS_MOVING,
-    MOS_STATIC,
-    write_sequence,
-)
 from motionbev_core.errors import CheckpointError, ConfigError, DatasetError
 from motionbev_core.grid import PolarGrid
+from motionbev_core.io.semantickitti import MOS_IGNORE, MOS_MOVING, MOS_STATIC, write_sequence
 from motionbev_core.model.modelfile import load_model
 from motionbev_core.training import data as data_module
 from motionbev_core.training import load_train_config, train, train_config_from_dict

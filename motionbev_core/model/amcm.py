@@ -10,7 +10,7 @@ from __future__ import annotations
 import torch
 from torch import Tensor, nn
 
-from .blocks import RingConv2d, SingleConv
+from motionbev_core.model.blocks import RingConv2d, SingleConv
 
 
 class CoAttention(nn.Module):

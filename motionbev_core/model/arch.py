@@ -14,7 +14,7 @@ from __future__ import annotations
 from dataclasses import asdict, dataclass, fields
 from typing import Any
 
-from ..errors import ConfigError
+from motionbev_core.errors import ConfigError
 
 POINT_FEATURES = 9          # grid.FEATURE_NAMES
 DOWNSAMPLING = 16           # four 2x2 max pools

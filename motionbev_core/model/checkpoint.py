@@ -13,9 +13,9 @@ from pathlib import Path
 import torch
 from torch import Tensor
 
-from ..errors import CheckpointError
-from .arch import ARCH_PRESETS, ArchConfig
-from .network import MotionBEVNet
+from motionbev_core.errors import CheckpointError
+from motionbev_core.model.arch import ARCH_PRESETS, ArchConfig
+from motionbev_core.model.network import MotionBEVNet
 
 REFERENCE_COMMIT = "233a348"
 MOTION_BN_KEY = "BEV_model.network.res_inc.conv.0.weight"

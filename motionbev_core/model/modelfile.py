@@ -21,12 +21,12 @@ from typing import Any
 import torch
 from torch import nn
 
-from .. import __version__
-from ..config import MotionBEVConfig, from_dict
-from ..errors import ConfigError, ModelConfigError
-from .arch import ArchConfig
-from .checkpoint import REFERENCE_COMMIT, network_from_checkpoint
-from .fold import fold_batchnorm
+from motionbev_core import __version__
+from motionbev_core.config import MotionBEVConfig, from_dict
+from motionbev_core.errors import ConfigError, ModelConfigError
+from motionbev_core.model.arch import ArchConfig
+from motionbev_core.model.checkpoint import REFERENCE_COMMIT, network_from_checkpoint
+from motionbev_core.model.fold import fold_batchnorm
 
 FORMAT = 1
 EXTRA_FILE = "motionbev.json"

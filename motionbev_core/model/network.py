@@ -16,9 +16,9 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
 
-from .amcm import AMCM
-from .arch import POINT_FEATURES, ArchConfig
-from .blocks import Down, InConv, Up
+from motionbev_core.model.amcm import AMCM
+from motionbev_core.model.arch import POINT_FEATURES, ArchConfig
+from motionbev_core.model.blocks import Down, InConv, Up
 
 POINT_CHUNK = 8192   # points per PointNet chunk at inference
 

@@ -17,8 +17,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..errors import ConfigError
-from .raycast import BOX, CYLINDER, ELLIPSOID, Hits, Rays, Shapes
+from motionbev_core.errors import ConfigError
+from motionbev_core.sim.raycast import BOX, CYLINDER, ELLIPSOID, Hits, Rays, Shapes
 
 # Raw SemanticKITTI ids.
 ROAD, SIDEWALK, BUILDING, FENCE, VEGETATION, TRUNK, TERRAIN, POLE = 40, 48, 50, 51, 70, 71, 72, 80

@@ -13,7 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..errors import ConfigError
+from motionbev_core.errors import ConfigError
 
 SWEEP_PERIOD_S = 0.1
 

@@ -27,11 +27,17 @@ from pathlib import Path
 
 import numpy as np
 
-from ..datasets.semantickitti import write_sequence
-from ..errors import ConfigError
-from .raycast import Hits, Rays, Shapes, cast, wrap_angle
-from .scene import MOVING_CLASS, MOVING_SPEED, VEGETATION, Scenario, build_scenario
-from .sensors import (
+from motionbev_core.errors import ConfigError
+from motionbev_core.io.semantickitti import write_sequence
+from motionbev_core.sim.raycast import Hits, Rays, Shapes, cast, wrap_angle
+from motionbev_core.sim.scene import (
+    MOVING_CLASS,
+    MOVING_SPEED,
+    VEGETATION,
+    Scenario,
+    build_scenario,
+)
+from motionbev_core.sim.sensors import (
     SWEEP_PERIOD_S,
     RayFan,
     SensorModel,

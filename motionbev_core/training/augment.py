@@ -10,7 +10,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .config import AugmentConfig
+from motionbev_core.training.config import AugmentConfig
 
 
 @dataclass(frozen=True)

@@ -10,7 +10,7 @@ from typing import Any
 
 import torch
 
-from ..errors import CheckpointError, ConfigError
+from motionbev_core.errors import CheckpointError, ConfigError
 
 FORMAT = "motionbev-train-checkpoint/1"
 PACKAGE_DIR = Path(__file__).resolve().parents[1]

@@ -12,9 +12,9 @@ from typing import Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
-from ..config import MotionBEVConfig, from_dict, load_preset, read_yaml_mapping
-from ..errors import ConfigError
-from ..model.arch import ArchConfig, get_preset
+from motionbev_core.config import MotionBEVConfig, from_dict, load_preset, read_yaml_mapping
+from motionbev_core.errors import ConfigError
+from motionbev_core.model.arch import ArchConfig, get_preset
 
 
 class _Strict(BaseModel):

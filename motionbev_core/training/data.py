@@ -23,14 +23,14 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from ..config import MotionBEVConfig
-from ..datasets.semantickitti import KittiSequence, mos_classes
-from ..errors import DatasetError
-from ..grid import PolarGrid
-from ..motion import MotionWindow, is_time_jump
-from .augment import sample_augment
-from .config import AugmentConfig
-from .targets import NUM_CLASSES, voxel_targets
+from motionbev_core.config import MotionBEVConfig
+from motionbev_core.errors import DatasetError
+from motionbev_core.grid import PolarGrid
+from motionbev_core.io.semantickitti import KittiSequence, mos_classes
+from motionbev_core.motion import MotionWindow, is_time_jump
+from motionbev_core.training.augment import sample_augment
+from motionbev_core.training.config import AugmentConfig
+from motionbev_core.training.targets import NUM_CLASSES, voxel_targets
 
 CACHE_VERSION = 1
 

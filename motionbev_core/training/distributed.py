@@ -10,7 +10,7 @@ import numpy as np
 import torch
 import torch.distributed as dist
 
-from ..errors import ConfigError
+from motionbev_core.errors import ConfigError
 
 
 @dataclass

@@ -31,20 +31,25 @@ from rich.progress import (
 )
 from torch.utils.data import DataLoader, DistributedSampler, Subset
 
-from ..config import MotionBEVConfig
-from ..errors import ConfigError, TrainingError
-from ..evaluate import MosConfusion
-from ..model.arch import ArchConfig
-from ..model.modelfile import export_model
-from ..model.network import MotionBEVNet
-from ..scan import LABEL_UNKNOWN
-from .checkpoint import TrainState, git_commit, load_checkpoint, save_checkpoint
-from .config import OptimConfig, TrainConfig, load_train_config
-from .data import Batch, MosDataset, SequenceSet, collate, prepare_sequences
-from .distributed import DistContext, init_distributed
-from .logbook import Logbook, MetricsRow
-from .losses import LossParts, MosLoss
-from .targets import inverse_sqrt_weights
+from motionbev_core.config import MotionBEVConfig
+from motionbev_core.errors import ConfigError, TrainingError
+from motionbev_core.evaluate import MosConfusion
+from motionbev_core.model.arch import ArchConfig
+from motionbev_core.model.modelfile import export_model
+from motionbev_core.model.network import MotionBEVNet
+from motionbev_core.scan import LABEL_UNKNOWN
+from motionbev_core.training.checkpoint import (
+    TrainState,
+    git_commit,
+    load_checkpoint,
+    save_checkpoint,
+)
+from motionbev_core.training.config import OptimConfig, TrainConfig, load_train_config
+from motionbev_core.training.data import Batch, MosDataset, SequenceSet, collate, prepare_sequences
+from motionbev_core.training.distributed import DistContext, init_distributed
+from motionbev_core.training.logbook import Logbook, MetricsRow
+from motionbev_core.training.losses import LossParts, MosLoss
+from motionbev_core.training.targets import inverse_sqrt_weights
 
 log = logging.getLogger("motionbev.train")
 
@@ -125,7 +130,7 @@ def _distributed(device: str) -> Iterator[DistContext]:
 
 def _prepare(cfg: TrainConfig, runtime: MotionBEVConfig, ctx: DistContext,
              bar: Progress) -> tuple[list[SequenceSet], list[SequenceSet]]:
-    from ..datasets.semantickitti import KittiSequence
+    from motionbev_core.io.semantickitti import KittiSequence
 
     dirs = [*cfg.data.train, *cfg.data.val]
     total = sum(len(KittiSequence(d)) for d in dirs)

@@ -15,7 +15,7 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor
 
-from .targets import IGNORE
+from motionbev_core.training.targets import IGNORE
 
 
 def lovasz_grad(fg_sorted: Tensor) -> Tensor:

@@ -12,8 +12,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..datasets.semantickitti import MOS_MOVING, MOS_STATIC
-from ..errors import DatasetError
+from motionbev_core.errors import DatasetError
+from motionbev_core.io.semantickitti import MOS_MOVING, MOS_STATIC
 
 STATIC = 0
 MOVING = 1

@@ -2,7 +2,7 @@
 
 from pathlib import Path
 
-SHARED = Path(__file__).resolve().parents[1].parent / "shared"
+SHARED = Path(__file__).resolve().parents[2].parent / "shared"
 DATA = SHARED / "data"
 REFERENCE = SHARED / "reference"
 OUSTER_MCAP = DATA / "pointcloudset-ouster-os1-mcap" / "test.mcap"

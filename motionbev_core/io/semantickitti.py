@@ -21,8 +21,8 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import DatasetError, PoseError
-from ..scan import LABEL_MOVING, LABEL_STATIC, LABEL_UNKNOWN, Scan, check_pose
+from motionbev_core.errors import DatasetError, PoseError
+from motionbev_core.scan import LABEL_MOVING, LABEL_STATIC, LABEL_UNKNOWN, Scan, check_pose
 
 UNLABELED = 0
 OUTLIER = 1

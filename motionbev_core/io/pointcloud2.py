@@ -19,8 +19,9 @@ from typing import Any, Protocol
 
 import numpy as np
 
-from .errors import CloudFormatError, ScanError
-from .scan import LABEL_MOVING, LABEL_STATIC, LABEL_UNKNOWN, Result, Scan, output_masks
+from motionbev_core.errors import CloudFormatError
+from motionbev_core.scan import Scan
+from motionbev_core.stamps import split_stamp, stamp_to_ns
 
 # PointField datatype -> numpy type code (byte order added per cloud).
 DATATYPES: dict[int, str] = {1: "i1", 2: "u1", 3: "i2", 4: "u2", 5: "i4", 6: "u4", 7: "f4", 8: "f8"}
@@ -74,19 +75,6 @@ class CloudFactory(Protocol):
         self, *, header: Any, height: int, width: int, fields: list[FieldSpec],
         is_bigendian: bool, point_step: int, row_step: int, data: np.ndarray, is_dense: bool,
     ) -> Any: ...
-
-
-def stamp_to_ns(stamp: Any) -> int:
-    """Nanoseconds of a ROS time: ROS 2 / rosbags ``sec``+``nanosec``, ROS 1 ``secs``+``nsecs``."""
-    for sec_name, nsec_name in (("sec", "nanosec"), ("sec", "nsec"), ("secs", "nsecs")):
-        if hasattr(stamp, sec_name) and hasattr(stamp, nsec_name):
-            return int(getattr(stamp, sec_name)) * 1_000_000_000 + int(getattr(stamp, nsec_name))
-    raise CloudFormatError(f"stamp {stamp!r} has neither sec/nanosec nor secs/nsecs")
-
-
-def split_stamp(stamp_ns: int) -> tuple[int, int]:
-    """(sec, nanosec) of a nanosecond stamp, nanosec in [0, 1e9)."""
-    return divmod(int(stamp_ns), 1_000_000_000)
 
 
 def field_specs(msg: Any) -> list[FieldSpec]:
@@ -258,30 +246,6 @@ def encode(
     )
 
 
-def split_records(
-    records: np.ndarray,
-    label: np.ndarray,
-    static_includes_out_of_range: bool = True,
-    valid: np.ndarray | None = None,
-) -> tuple[np.ndarray, np.ndarray]:
-    """Indices (input order) of the moving and the static output clouds.
-
-    moving = valid points labelled 1; static = valid points labelled 0, plus (when the flag is
-    set) valid points labelled 255 (outside the grid). Invalid points (:func:`valid_xyz`, computed
-    from ``records`` unless given) are in neither; the two sets are disjoint.
-    """
-    label = np.asarray(label)
-    if label.shape != (len(records),):
-        raise CloudFormatError(f"label has shape {label.shape}, expected [{len(records)}]")
-    bad = ~np.isin(label, (LABEL_STATIC, LABEL_MOVING, LABEL_UNKNOWN))
-    if bad.any():
-        raise CloudFormatError(f"label has values outside {{0, 1, 255}}: {np.unique(label[bad])}")
-    if valid is None:
-        valid = valid_xyz(xyz_of(records))
-    moving, static = output_masks(label, valid, static_includes_out_of_range)
-    return np.flatnonzero(moving), np.flatnonzero(static)
-
-
 def message_factory(cloud_cls: Any, field_cls: Any, header_cls: Any, time_cls: Any,
                     data_type: Callable[[np.ndarray], Any] = np.asarray) -> CloudFactory:
     """A :class:`CloudFactory` for any PointCloud2 message classes (rclpy or rosbags).
@@ -434,27 +398,3 @@ def take_records(records: np.ndarray, idx: np.ndarray) -> np.ndarray:
     array with gaps leaves them uninitialised, which would leak into the output cloud)."""
     rows = np.ascontiguousarray(records).view(np.uint8).reshape(len(records), records.itemsize)
     return rows[idx].reshape(-1).view(records.dtype)
-
-
-OUTPUT_CLOUDS = ("labeled", "moving", "static")
-
-
-def result_clouds(result: Result, factory: CloudFactory, static_includes_out_of_range: bool = True,
-                  which: tuple[str, ...] = OUTPUT_CLOUDS) -> dict[str, Any]:
-    """The output clouds of a result (labeled: every point + label + moving_prob; moving;
-    static), each with the header of the scan it labels."""
-    scan = result.scan
-    if scan.fields is None:
-        raise ScanError("result scan carries no input records (Scan.fields) to encode")
-    clouds: dict[str, Any] = {}
-    if "labeled" in which:
-        clouds["labeled"] = encode(scan.fields, {"label": result.label,
-                                                 "moving_prob": result.moving_prob},
-                                   scan.header, factory)
-    if "moving" in which or "static" in which:
-        moving, static = split_records(scan.fields, result.label, static_includes_out_of_range,
-                                       valid=scan.finite)
-        for name, idx in (("moving", moving), ("static", static)):
-            if name in which:
-                clouds[name] = encode(take_records(scan.fields, idx), {}, scan.header, factory)
-    return clouds

@@ -41,9 +41,9 @@ from rclpy.signals import SignalHandlerOptions
 from rosbags.interfaces import QosDurability, QosReliability
 from rosgraph_msgs.msg import Clock
 
-from motionbev_core.datasets.rosbag import BagReader, InputTopic
 from motionbev_core.errors import BagError, ConfigError, MotionBEVError
-from motionbev_core.pointcloud2 import split_stamp
+from motionbev_core.io.bag_reader import BagReader, InputTopic
+from motionbev_core.stamps import split_stamp
 
 DEFAULT_DEPTH = 10
 CLOCK_TOPIC = "/clock"

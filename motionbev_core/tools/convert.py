@@ -21,21 +21,23 @@ from pathlib import Path
 
 import numpy as np
 
-from .datasets.rosbag import (
+from motionbev_core.io.bag_messages import (
     ODOMETRY,
     POINTCLOUD2,
-    BagReader,
-    BagWriter,
     TopicSpec,
-    check_output_path,
-    copy_connections,
     header_msg,
     jazzy_typestore,
     odometry_msg,
+)
+from motionbev_core.io.bag_reader import BagReader
+from motionbev_core.io.bag_writer import (
+    BagWriter,
+    check_output_path,
+    copy_connections,
     uncopyable_warning,
 )
-from .datasets.semantickitti import KittiSequence
-from .pointcloud2 import encode, rosbags_factory
+from motionbev_core.io.pointcloud2 import encode, rosbags_factory
+from motionbev_core.io.semantickitti import KittiSequence
 
 # 2011-10-03 00:00:00 UTC, the day KITTI odometry sequences 00-02 were recorded.
 KITTI_EPOCH_NS = 1_317_600_000 * 1_000_000_000

@@ -1,4 +1,4 @@
-"""Bags without a ROS install: read rosbag2 / ROS 1 / ROS1-profile MCAP, write rosbag2 atomically.
+"""Read rosbag2, ROS 1 ``.bag`` and ROS1-profile MCAP without a ROS install.
 
 Every message leaves :class:`BagReader` as ROS 2 CDR:
 
@@ -7,24 +7,18 @@ Every message leaves :class:`BagReader` as ROS 2 CDR:
   Jazzy type store. ``std_msgs/Header`` loses ROS 1's ``seq``; types Jazzy lacks keep the bag's
   own definitions; types whose fields differ (e.g. ``CameraInfo``'s ``D`` vs ``d``) are
   migrated field by field; latched topics get a transient-local QoS profile.
-
-:class:`BagWriter` writes a rosbag2 folder into a temporary folder next to the target and
-renames it into place only when writing succeeded, so a failure leaves nothing behind.
 """
 
 from __future__ import annotations
 
-import shutil
-import tempfile
-from collections.abc import Callable, Iterable, Iterator, Sequence
-from dataclasses import dataclass, field
+from collections.abc import Callable, Iterable, Iterator
+from dataclasses import dataclass
 from functools import partial
 from pathlib import Path
 from types import TracebackType
 from typing import Any, BinaryIO
 
 import apsw
-import numpy as np
 from mcap.exceptions import McapError
 from mcap.reader import make_reader
 from rosbags.convert.converter import LATCH, is_same_wireformat, migrate_bytes
@@ -35,52 +29,20 @@ from rosbags.interfaces import (
     ConnectionExtRosbag2,
     MessageDefinition,
     MessageDefinitionFormat,
-    Qos,
 )
 from rosbags.rosbag1 import ReaderError as Reader1Error
 from rosbags.rosbag2 import ReaderError as Reader2Error
-from rosbags.rosbag2 import StoragePlugin, Writer, WriterError
 from rosbags.serde import SerdeError
 from rosbags.typesys import Stores, TypesysError, get_types_from_msg, get_typestore
 from rosbags.typesys.store import Typestore
 
-from ..errors import BagError
-from ..odometry import quat_from_matrix
-from ..pointcloud2 import split_stamp
+from motionbev_core.errors import BagError
+from motionbev_core.io.bag_messages import HEADER, TopicSpec, jazzy_typestore
 
-POINTCLOUD2 = "sensor_msgs/msg/PointCloud2"
-ODOMETRY = "nav_msgs/msg/Odometry"
-STORAGES = {"mcap": StoragePlugin.MCAP, "sqlite3": StoragePlugin.SQLITE3}
-_HEADER = "std_msgs/msg/Header"
 _IDL_SEPARATOR = "=" * 80 + "\n"
 _MCAP_MAGIC = b"\x89MCAP0\r\n"
 
 RawMessage = tuple[Connection, int, bytes | memoryview]
-
-
-def jazzy_typestore() -> Typestore:
-    """The ROS 2 Jazzy type store (rosbags' ``LATEST`` is a newer distro)."""
-    return get_typestore(Stores.ROS2_JAZZY)
-
-
-@dataclass(frozen=True)
-class TopicSpec:
-    """Everything a rosbag2 writer needs to recreate a connection."""
-
-    topic: str
-    msgtype: str
-    msgdef: str
-    rihs01: str
-    serialization_format: str = "cdr"
-    offered_qos_profiles: tuple[Qos, ...] = ()
-
-    @classmethod
-    def from_typestore(cls, topic: str, msgtype: str, typestore: Typestore,
-                       qos: Sequence[Qos] = ()) -> TopicSpec:
-        """A spec for a type the store knows (definition and hash generated from it)."""
-        msgdef, _ = typestore.generate_msgdef(msgtype, ros_version=2)
-        return cls(topic, msgtype, msgdef, typestore.hash_rihs01(msgtype),
-                   offered_qos_profiles=tuple(qos))
 
 
 @dataclass(frozen=True)
@@ -201,7 +163,7 @@ class _Ros1ToCdr:
         self.source = source
         self.typestore = jazzy_typestore()
         missing = {name: fdef for name, fdef in source.fielddefs.items()
-                   if name not in self.typestore.fielddefs and name != _HEADER}
+                   if name not in self.typestore.fielddefs and name != HEADER}
         self.typestore.register(missing)
         self._convert: dict[str, Callable[[bytes | memoryview], memoryview]] = {}
         self._cache: dict[str, object] = {}
@@ -340,162 +302,7 @@ class BagReader:
             raise BagError(f"{self.path}: cannot decode a {msgtype} message: {exc}") from exc
 
 
-_WRITE_ERRORS = (WriterError, apsw.Error, OSError)
 
 
 def _conn_key(conn: Connection) -> tuple[int, int]:
     return conn.id, id(conn.owner)
-
-
-def check_output_path(out: Path, overwrite: bool, inputs: Sequence[Path] = ()) -> None:
-    """BagError if ``out`` exists (unless ``overwrite``) or would overlap an input."""
-    out_abs = out.resolve()
-    for src in inputs:
-        src_abs = Path(src).resolve()
-        if out_abs == src_abs or out_abs in src_abs.parents or src_abs in out_abs.parents:
-            raise BagError(f"output {out} overlaps input {src}; choose another output path")
-    if out.exists() and not overwrite:
-        raise BagError(f"output {out} exists; pass --force to overwrite it")
-    if not out.parent.is_dir():
-        raise BagError(f"output folder {out.parent} does not exist")
-
-
-@dataclass
-class BagWriter:
-    """A rosbag2 writer that only ever leaves a complete bag at ``out``.
-
-    Writes into ``.<name>.tmp-*/<name>`` next to ``out``; on a clean exit it replaces ``out``
-    (when ``overwrite``) by a rename, on an exception it deletes everything it wrote.
-    """
-
-    out: Path
-    storage: str = "mcap"
-    overwrite: bool = False
-    custom_data: dict[str, str] = field(default_factory=dict)
-    _tmp: Path | None = field(default=None, init=False, repr=False)
-    _writer: Writer | None = field(default=None, init=False, repr=False)
-    _conns: dict[tuple[Any, ...], Connection] = field(default_factory=dict, init=False,
-                                                      repr=False)
-
-    def __post_init__(self) -> None:
-        self.out = Path(self.out)
-        if self.storage not in STORAGES:
-            raise BagError(f"unknown storage {self.storage!r}; use one of {', '.join(STORAGES)}")
-
-    def __enter__(self) -> BagWriter:
-        check_output_path(self.out, self.overwrite)
-        self._tmp = Path(tempfile.mkdtemp(prefix=f".{self.out.name}.tmp-", dir=self.out.parent))
-        try:
-            self._writer = Writer(self._tmp / self.out.name, version=9,
-                                  storage_plugin=STORAGES[self.storage])
-            for key, value in self.custom_data.items():
-                self._writer.set_custom_data(key, value)
-            self._writer.open()
-        except BaseException as exc:
-            self._discard()
-            if isinstance(exc, _WRITE_ERRORS):
-                raise BagError(f"{self.out}: cannot create the bag: {exc}") from exc
-            raise
-        return self
-
-    def connection(self, spec: TopicSpec) -> Connection:
-        """The output connection for ``spec`` (specs with equal topic/type/QoS share one)."""
-        if self._writer is None:
-            raise BagError("bag writer is not open")
-        key = (spec.topic, spec.msgtype, spec.serialization_format, spec.offered_qos_profiles)
-        if key not in self._conns:
-            try:
-                self._conns[key] = self._writer.add_connection(
-                    spec.topic, spec.msgtype, msgdef=spec.msgdef, rihs01=spec.rihs01,
-                    serialization_format=spec.serialization_format,
-                    offered_qos_profiles=list(spec.offered_qos_profiles))
-            except _WRITE_ERRORS as exc:
-                raise BagError(f"{self.out}: cannot add topic {spec.topic}: {exc}") from exc
-        return self._conns[key]
-
-    def write(self, conn: Connection, timestamp: int, data: bytes | memoryview) -> None:
-        if self._writer is None:
-            raise BagError("bag writer is not open")
-        try:
-            self._writer.write(conn, int(timestamp), data)
-        except _WRITE_ERRORS as exc:
-            raise BagError(f"{self.out}: cannot write to {conn.topic}: {exc}") from exc
-
-    def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None,
-                 tb: TracebackType | None) -> None:
-        if exc_type is not None:
-            self._discard()
-            return
-        try:
-            assert self._writer is not None and self._tmp is not None
-            self._writer.close()
-            self._writer = None
-            if self.out.exists() and self.overwrite:
-                _remove(self.out)
-            (self._tmp / self.out.name).rename(self.out)
-        except _WRITE_ERRORS as exc:
-            raise BagError(f"{self.out}: cannot finish the bag: {exc}") from exc
-        finally:
-            self._discard()
-
-    def _discard(self) -> None:
-        writer, self._writer = self._writer, None
-        if writer is not None and writer.storage is not None:
-            try:
-                writer.abort()
-            except Exception:  # noqa: BLE001 - the original error is the one to report
-                pass
-        tmp, self._tmp = self._tmp, None
-        if tmp is not None:
-            shutil.rmtree(tmp, ignore_errors=True)
-
-
-def _remove(path: Path) -> None:
-    if path.is_dir() and not path.is_symlink():
-        shutil.rmtree(path)
-    else:
-        path.unlink()
-
-
-def copy_connections(reader: BagReader, writer: BagWriter) -> dict[int, Connection]:
-    """An output connection for every copyable input topic, keyed by ``InputTopic.conn_id``."""
-    return {t.conn_id: writer.connection(t.spec) for t in reader.topics if t.spec is not None}
-
-
-def uncopyable_warning(reader: BagReader) -> str | None:
-    """The warning to print when some input topics cannot be copied (see InputTopic.spec)."""
-    lost = [f"{t.topic} ({t.msgtype}, {t.msgcount} messages)"
-            for t in reader.topics if t.spec is None]
-    if not lost:
-        return None
-    return ("not copied, the bag has no definition of their type and ROS 2 Jazzy does not "
-            f"know it: {', '.join(lost)}")
-
-
-# ---------------------------------------------------------------- message builders
-
-
-def header_msg(typestore: Typestore, stamp_ns: int, frame_id: str) -> Any:
-    """A std_msgs/Header of ``typestore`` (ROS 2 layout)."""
-    sec, nanosec = split_stamp(stamp_ns)
-    time_cls = typestore.types["builtin_interfaces/msg/Time"]
-    return typestore.types[_HEADER](stamp=time_cls(sec=sec, nanosec=nanosec), frame_id=frame_id)
-
-
-def odometry_msg(typestore: Typestore, stamp_ns: int, pose: np.ndarray, frame_id: str,
-                 child_frame_id: str) -> Any:
-    """A nav_msgs/Odometry carrying ``pose`` (T_frame_child), zero twist and covariances."""
-    types = typestore.types
-    qx, qy, qz, qw = quat_from_matrix(pose[:3, :3])
-    px, py, pz = (float(v) for v in pose[:3, 3])
-    geometry = types["geometry_msgs/msg/Pose"](
-        position=types["geometry_msgs/msg/Point"](x=px, y=py, z=pz),
-        orientation=types["geometry_msgs/msg/Quaternion"](x=qx, y=qy, z=qz, w=qw))
-    vec = types["geometry_msgs/msg/Vector3"]
-    twist = types["geometry_msgs/msg/Twist"](linear=vec(x=0.0, y=0.0, z=0.0),
-                                              angular=vec(x=0.0, y=0.0, z=0.0))
-    cov = np.zeros(36, dtype=np.float64)
-    return types[ODOMETRY](
-        header=header_msg(typestore, stamp_ns, frame_id), child_frame_id=child_frame_id,
-        pose=types["geometry_msgs/msg/PoseWithCovariance"](pose=geometry, covariance=cov),
-        twist=types["geometry_msgs/msg/TwistWithCovariance"](twist=twist, covariance=cov.copy()))

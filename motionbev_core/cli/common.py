@@ -14,8 +14,8 @@ from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, T
 from rich.table import Table
 from rich.text import Text
 
-from .config import MotionBEVConfig, load_preset, load_yaml
-from .errors import MotionBEVError
+from motionbev_core.config import MotionBEVConfig, load_preset, load_yaml
+from motionbev_core.errors import MotionBEVError
 
 console = Console()
 err_console = Console(stderr=True)

@@ -26,7 +26,8 @@ from rosbags.rosbag1 import Writer as Writer1
 from rosbags.rosbag2 import StoragePlugin
 from rosbags.rosbag2 import Writer as Writer2
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
-from scenes import SceneFrame, street
+
+from helpers.scenes import SceneFrame, street
 
 CLOUD_TOPIC = "/points"
 ODOM_TOPIC = "/odom"

@@ -8,10 +8,10 @@ from pathlib import Path
 
 import numpy as np
 
-from .datasets.semantickitti import KittiSequence, write_predictions
-from .evaluate import MosConfusion
-from .scan import Result
-from .segmenter import Segmenter
+from motionbev_core.evaluate import MosConfusion
+from motionbev_core.io.semantickitti import KittiSequence, write_predictions
+from motionbev_core.scan import Result
+from motionbev_core.segmenter import Segmenter
 
 
 def segment_sequence(seq: KittiSequence, segmenter: Segmenter, pred_root: Path | None = None,

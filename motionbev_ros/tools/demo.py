@@ -34,16 +34,21 @@ from typing import IO
 import numpy as np
 
 from motionbev_core.config import load_preset
-from motionbev_core.convert import KITTI_CLOUD_TOPIC, KITTI_EPOCH_NS, KITTI_ODOM_TOPIC, kitti_to_bag
-from motionbev_core.datasets.rosbag import POINTCLOUD2, BagReader
-from motionbev_core.datasets.semantickitti import MOS_MOVING, KittiSequence, mos_classes
 from motionbev_core.errors import ModelConfigError, MotionBEVError
 from motionbev_core.evaluate import MosConfusion
-from motionbev_core.render_bag import LabeledFrame, gt_frame_index, labeled_frames, render_frame
+from motionbev_core.io.bag_messages import POINTCLOUD2
+from motionbev_core.io.bag_reader import BagReader
+from motionbev_core.io.semantickitti import MOS_MOVING, KittiSequence, mos_classes
 from motionbev_core.scan import LABEL_MOVING
 from motionbev_core.sim.sequence import write_simulated_sequence
-
-from .ros_env import loopback_env
+from motionbev_core.tools.convert import (
+    KITTI_CLOUD_TOPIC,
+    KITTI_EPOCH_NS,
+    KITTI_ODOM_TOPIC,
+    kitti_to_bag,
+)
+from motionbev_core.tools.render import LabeledFrame, gt_frame_index, labeled_frames, render_frame
+from motionbev_ros.ros_env import loopback_env
 
 NODE_NAME = "motionbev"
 OUTPUTS = {name: f"/{NODE_NAME}/{name}" for name in ("labeled", "moving", "static")}
@@ -191,7 +196,7 @@ def run_demo(opts: DemoOptions = DemoOptions(), say: Say = print) -> DemoSummary
     summary.frames_expected = opts.frames - delay
     env = loopback_env(apply=True)  # before rclpy is imported in this process
     summary.domain_id = int(env["ROS_DOMAIN_ID"])
-    from .player import stop_on_signals
+    from motionbev_ros.tools.player import stop_on_signals
 
     say(f"starting motionbev_node (model {model}, loopback DDS, domain {summary.domain_id})")
     node = _NodeProcess(summary.node_log, {
@@ -227,8 +232,8 @@ def _make_input(opts: DemoOptions, summary: DemoSummary, say: Say) -> None:
 
 def _live_run(opts: DemoOptions, summary: DemoSummary, node: _NodeProcess,
               stop: threading.Event, say: Say) -> None:
-    from .player import BagPlayer, PlayOptions, ros_node
-    from .recorder import BagRecorder
+    from motionbev_ros.tools.player import BagPlayer, PlayOptions, ros_node
+    from motionbev_ros.tools.recorder import BagRecorder
 
     published: list[float] = []            # wall time of each cloud, in publish order
     received: dict[int, float] = {}        # labeled stamp -> wall time of receipt

@@ -1,4 +1,4 @@
-"""``motionbev bag`` and ``motionbev convert ...``: thin typer commands over bag_segment / convert.
+"""``motionbev bag`` and ``motionbev convert ...``: thin typer commands over ``tools``.
 
 ``register(app)`` adds them to the main app. Heavy imports (torch, rosbags) happen inside the
 commands. Typed errors become one line on stderr and exit code 2.
@@ -13,7 +13,7 @@ import typer
 from rich.table import Table
 from rich.text import Text
 
-from .cli_common import (
+from motionbev_core.cli.common import (
     ConfigOpt,
     Mode,
     ModelOpt,
@@ -26,8 +26,8 @@ from .cli_common import (
 )
 
 if TYPE_CHECKING:
-    from .bag_segment import BagSummary
-    from .convert import ConvertSummary
+    from motionbev_core.tools.bag import BagSummary
+    from motionbev_core.tools.convert import ConvertSummary
 
 
 Storage = Annotated[str, typer.Option(help="output storage: mcap or sqlite3")]
@@ -64,7 +64,7 @@ def bag(
 ) -> None:
     """Segment a bag: a new rosbag2 with every input message plus /mos/labeled|moving|static."""
     with one_line_errors():
-        from .bag_segment import BagSegmentJob
+        from motionbev_core.tools.bag import BagSegmentJob
 
         cfg = runtime_config(preset, mode, config)
         job = BagSegmentJob(in_bag, out_bag, cfg=cfg, model_path=model, topic=topic,
@@ -100,7 +100,7 @@ def convert_bag(
 def _convert(converter: str, src: Path, out_bag: Path, storage: str, force: bool) -> None:
     """Run a converter of ``convert`` (imported late: it pulls in rosbags) with a progress bar."""
     with one_line_errors():
-        from . import convert
+        from motionbev_core.tools import convert
 
         with progress("converting") as on_progress:
             summary = getattr(convert, converter)(src, out_bag, storage, force, on_progress)

@@ -41,10 +41,10 @@ from rclpy.qos import QoSProfile, ReliabilityPolicy  # noqa: E402
 from sensor_msgs.msg import PointCloud2, PointField  # noqa: E402
 from std_msgs.msg import Header  # noqa: E402
 
-from motionbev_core.odometry import quat_from_matrix  # noqa: E402
-from motionbev_core.pointcloud2 import stamp_to_ns  # noqa: E402
+from motionbev_core.stamps import stamp_to_ns  # noqa: E402
+from motionbev_core.transforms import quat_from_matrix  # noqa: E402
 
-REPO = Path(__file__).resolve().parents[1]
+REPO = Path(__file__).resolve().parents[2]
 SCAN_PERIOD_NS = 100_000_000
 BEAM_ELEVATIONS_DEG = (2.0, -24.8)  # the scenes.street beam fan
 RELIABLE = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
@@ -133,7 +133,7 @@ def street_sequence(frames: int = 12, base_to_lidar: np.ndarray | None = None,
 
     Odometry is T_world_base = T_world_lidar @ inv(base_to_lidar) (identity by default).
     """
-    from scenes import street
+    from helpers.scenes import street
 
     lidar_to_base = np.eye(4) if base_to_lidar is None else np.linalg.inv(base_to_lidar)
     seq = Sequence([], [], [], [], [])

@@ -9,8 +9,9 @@ from typing import TYPE_CHECKING, Annotated
 
 import typer
 
-from . import cli_bags, cli_ros
-from .cli_common import (
+from motionbev_core import cli_ros
+from motionbev_core.cli import bags as cli_bags
+from motionbev_core.cli.common import (
     ConfigOpt,
     Mode,
     ModelOpt,
@@ -24,7 +25,7 @@ from .cli_common import (
 )
 
 if TYPE_CHECKING:
-    from .segmenter import Segmenter
+    from motionbev_core.segmenter import Segmenter
 
 app = typer.Typer(add_completion=False, no_args_is_help=True, pretty_exceptions_enable=False,
                   help="Online LiDAR moving-object segmentation (MotionBEV).")
@@ -42,9 +43,9 @@ def features(seq_dir: Path, preset: Preset = "hdl64", mode: Mode = "delayed",
              config: ConfigOpt = None) -> None:
     """Compute motion features of a SemanticKITTI sequence; time them and draw one frame."""
     with one_line_errors():
-        from .datasets.semantickitti import KittiSequence
-        from .motion import MotionWindow
-        from .render import render_values
+        from motionbev_core.io.semantickitti import KittiSequence
+        from motionbev_core.motion import MotionWindow
+        from motionbev_core.render import render_values
 
         cfg = runtime_config(preset, mode, config, feature_grid=grid)
         seq = KittiSequence(seq_dir)
@@ -87,7 +88,7 @@ def evaluate(gt: Annotated[list[Path], typer.Option(help="sequence folder with l
              pred: Annotated[Path, typer.Option(help="predictions folder (or its root)")]) -> None:
     """Moving IoU of predictions against SemanticKITTI labels, by range band."""
     with one_line_errors():
-        from .evaluate import evaluate_dirs
+        from motionbev_core.evaluate import evaluate_dirs
 
         report = evaluate_dirs(gt, pred)
     names = ", ".join(str(g) for g in gt)
@@ -96,9 +97,9 @@ def evaluate(gt: Annotated[list[Path], typer.Option(help="sequence folder with l
 
 def _segment_kitti(seq_dir: Path, out: Path, build: Callable[[], Segmenter], title: str) -> None:
     """Shared body of ``kitti`` and ``baseline``: segment, write predictions, print IoU."""
-    from .datasets.semantickitti import KittiSequence
-    from .evaluate import MosConfusion
-    from .sequence_run import segment_sequence
+    from motionbev_core.evaluate import MosConfusion
+    from motionbev_core.io.semantickitti import KittiSequence
+    from motionbev_core.tools.run import segment_sequence
 
     with one_line_errors():
         seq = KittiSequence(seq_dir)
@@ -119,7 +120,7 @@ def kitti(seq_dir: Path,
           model: ModelOpt = None, mode: Mode = "delayed", preset: Preset = "hdl64",
           config: ConfigOpt = None) -> None:
     """Segment a SemanticKITTI sequence; write .label predictions; print IoU if labels exist."""
-    from .segmenter import Segmenter
+    from motionbev_core.segmenter import Segmenter
 
     _segment_kitti(seq_dir, out, lambda: Segmenter(runtime_config(preset, mode, config, model)),
                    "")
@@ -130,7 +131,7 @@ def baseline(seq_dir: Path,
              out: Annotated[Path, typer.Option(help="predictions root (benchmark layout)")],
              mode: Mode = "delayed", preset: Preset = "hdl64", config: ConfigOpt = None) -> None:
     """The geometric baseline (motion thresholds + connected components, no network)."""
-    from .baseline import baseline_segmenter
+    from motionbev_core.baseline import baseline_segmenter
 
     cfg = runtime_config(preset, mode, config).with_overrides(grid={"mask_out_of_grid": True})
     _segment_kitti(seq_dir, out, lambda: baseline_segmenter(cfg), " (no network)")
@@ -144,7 +145,7 @@ def train(config: Annotated[Path, typer.Argument(help="training config YAML")],
           ) -> None:
     """Train a model (CPU, or GPUs with torchrun --nproc_per_node K); exports the best one."""
     with one_line_errors():
-        from .training import train as run_train
+        from motionbev_core.training import train as run_train
 
         summary = run_train(config, resume=resume, progress=show_progress)
     console.print(f"best val moving IoU {summary.best_val_iou} at epoch {summary.best_epoch}; "
@@ -161,10 +162,10 @@ def export(out_model: Path,
            mode: Mode = "delayed", preset: Preset = "hdl64", config: ConfigOpt = None) -> None:
     """Write a TorchScript model file with its config embedded."""
     with one_line_errors():
-        from .model.arch import get_preset
-        from .model.modelfile import config_for_arch, export_model, load_model
-        from .model.network import MotionBEVNet
-        from .training.checkpoint import read_weights
+        from motionbev_core.model.arch import get_preset
+        from motionbev_core.model.modelfile import config_for_arch, export_model, load_model
+        from motionbev_core.model.network import MotionBEVNet
+        from motionbev_core.training.checkpoint import read_weights
 
         arch_cfg = get_preset(arch)
         cfg = config_for_arch(arch_cfg, runtime_config(preset, mode, config))
@@ -184,7 +185,7 @@ def import_checkpoint(authors_pt: Path, out_model: Path, preset: Preset = "hdl64
                       config: ConfigOpt = None) -> None:
     """Import the authors' published state_dict (e.g. MotionBEV-kitti-val-76.54.pt)."""
     with one_line_errors():
-        from .model.modelfile import import_checkpoint_to_model, load_model
+        from motionbev_core.model.modelfile import import_checkpoint_to_model, load_model
 
         cfg = runtime_config(preset, "delayed", config)
         path = import_checkpoint_to_model(authors_pt, out_model, cfg)
@@ -203,7 +204,7 @@ def simulate(out: Path,
                                                     "i]))")] = 0) -> None:
     """Write simulated SemanticKITTI-format sequences (labels include moving agents)."""
     with one_line_errors():
-        from .sim.sequence import simulate as run_simulation
+        from motionbev_core.sim.sequence import simulate as run_simulation
 
         done = 0
         with progress(f"simulating {sensor}") as on_progress:
@@ -221,6 +222,3 @@ def main() -> None:
     """Entry point of the ``motionbev`` console script."""
     app()
 
-
-if __name__ == "__main__":
-    main()

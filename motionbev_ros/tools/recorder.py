@@ -30,10 +30,10 @@ from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rosbags.typesys import TypesysError
 
-from motionbev_core.datasets.rosbag import BagWriter, TopicSpec, jazzy_typestore
 from motionbev_core.errors import BagError, ConfigError, MotionBEVError
-
-from .player import message_class, ros_node, stop_on_signals
+from motionbev_core.io.bag_messages import TopicSpec, jazzy_typestore
+from motionbev_core.io.bag_writer import BagWriter
+from motionbev_ros.tools.player import message_class, ros_node, stop_on_signals
 
 HEADER_TYPE = "std_msgs/msg/Header"
 STAMP_MODES = ("header", "receipt")
@@ -125,7 +125,7 @@ class BagRecorder:
                            "Jazzy type store") from exc
 
     def __enter__(self) -> BagRecorder:
-        custom = {"motionbev.recorded_by": "motionbev_ros.recorder",
+        custom = {"motionbev.recorded_by": "motionbev_ros.tools.recorder",
                   "motionbev.bag_time": "header stamp" if self._header else "receipt"}
         self._writer = self._stack.enter_context(BagWriter(self.out, self.storage,
                                                            self.overwrite, custom))

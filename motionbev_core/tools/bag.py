@@ -28,28 +28,30 @@ from typing import Protocol
 
 import numpy as np
 
-from .config import MotionBEVConfig
-from .datasets.rosbag import (
+from motionbev_core.config import MotionBEVConfig
+from motionbev_core.errors import BagError, CloudFormatError, PoseError, PoseUnavailable, ScanError
+from motionbev_core.io.bag_messages import (
     ODOMETRY,
     POINTCLOUD2,
-    BagMessage,
-    BagReader,
-    BagWriter,
     TopicSpec,
-    check_output_path,
-    copy_connections,
     jazzy_typestore,
     odometry_msg,
+)
+from motionbev_core.io.bag_reader import BagMessage, BagReader
+from motionbev_core.io.bag_writer import (
+    BagWriter,
+    check_output_path,
+    copy_connections,
     uncopyable_warning,
 )
-from .errors import BagError, CloudFormatError, PoseError, PoseUnavailable, ScanError
-from .odometry import KissIcpOdometry, PoseInterpolator, pose_from_msg, pose_from_odometry_fields
-from .pointcloud2 import result_clouds, rosbags_factory, to_scan
-from .scan import LABEL_MOVING, LABEL_UNKNOWN, Result, Scan, check_pose
-from .segmenter import Segmenter
+from motionbev_core.io.pointcloud2 import rosbags_factory, to_scan
+from motionbev_core.outputs import MOS_ODOM_TOPIC, MOS_TOPICS, result_clouds
+from motionbev_core.poses.interpolate import PoseInterpolator, pose_from_msg
+from motionbev_core.poses.kiss_icp import KissIcpOdometry
+from motionbev_core.scan import LABEL_MOVING, LABEL_UNKNOWN, Result, Scan, check_pose
+from motionbev_core.segmenter import Segmenter
+from motionbev_core.transforms import pose_from_odometry_fields
 
-MOS_TOPICS = {"labeled": "/mos/labeled", "moving": "/mos/moving", "static": "/mos/static"}
-MOS_ODOM_TOPIC = "/mos/odometry"
 KISS_ODOM_FRAME = "odom"
 POSE_TYPES = (ODOMETRY, "geometry_msgs/msg/PoseStamped")
 TF_STATIC_TOPIC = "/tf_static"

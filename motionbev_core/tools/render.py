@@ -19,13 +19,15 @@ from pathlib import Path
 
 import numpy as np
 
-from .convert import KITTI_EPOCH_NS
-from .datasets.rosbag import POINTCLOUD2, BagReader
-from .datasets.semantickitti import MOS_MOVING, KittiSequence, mos_classes, read_predictions
-from .errors import CloudFormatError, DatasetError
-from .pointcloud2 import decode, stamp_to_ns
-from .render import render_labels
-from .scan import LABEL_MOVING
+from motionbev_core.errors import CloudFormatError, DatasetError
+from motionbev_core.io.bag_messages import POINTCLOUD2
+from motionbev_core.io.bag_reader import BagReader
+from motionbev_core.io.pointcloud2 import decode
+from motionbev_core.io.semantickitti import MOS_MOVING, KittiSequence, mos_classes, read_predictions
+from motionbev_core.render import render_labels
+from motionbev_core.scan import LABEL_MOVING
+from motionbev_core.stamps import stamp_to_ns
+from motionbev_core.tools.convert import KITTI_EPOCH_NS
 
 LABELED_SUFFIX = "/labeled"
 

@@ -1,0 +1,1 @@
+"""The ``motionbev`` command line: one typer app, commands grouped by job."""

@@ -1,0 +1,75 @@
+"""What the node and the bag tool publish: the moving/static split, the three output clouds,
+and the bag topic names."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from motionbev_core.errors import CloudFormatError, ScanError
+from motionbev_core.io.pointcloud2 import CloudFactory, encode, take_records, valid_xyz, xyz_of
+from motionbev_core.scan import LABEL_MOVING, LABEL_STATIC, LABEL_UNKNOWN, Result
+
+
+def split_records(
+    records: np.ndarray,
+    label: np.ndarray,
+    static_includes_out_of_range: bool = True,
+    valid: np.ndarray | None = None,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Indices (input order) of the moving and the static output clouds.
+
+    moving = valid points labelled 1; static = valid points labelled 0, plus (when the flag is
+    set) valid points labelled 255 (outside the grid). Invalid points (:func:`valid_xyz`, computed
+    from ``records`` unless given) are in neither; the two sets are disjoint.
+    """
+    label = np.asarray(label)
+    if label.shape != (len(records),):
+        raise CloudFormatError(f"label has shape {label.shape}, expected [{len(records)}]")
+    bad = ~np.isin(label, (LABEL_STATIC, LABEL_MOVING, LABEL_UNKNOWN))
+    if bad.any():
+        raise CloudFormatError(f"label has values outside {{0, 1, 255}}: {np.unique(label[bad])}")
+    if valid is None:
+        valid = valid_xyz(xyz_of(records))
+    moving, static = output_masks(label, valid, static_includes_out_of_range)
+    return np.flatnonzero(moving), np.flatnonzero(static)
+
+
+OUTPUT_CLOUDS = ("labeled", "moving", "static")
+
+
+def result_clouds(result: Result, factory: CloudFactory, static_includes_out_of_range: bool = True,
+                  which: tuple[str, ...] = OUTPUT_CLOUDS) -> dict[str, Any]:
+    """The output clouds of a result (labeled: every point + label + moving_prob; moving;
+    static), each with the header of the scan it labels."""
+    scan = result.scan
+    if scan.fields is None:
+        raise ScanError("result scan carries no input records (Scan.fields) to encode")
+    clouds: dict[str, Any] = {}
+    if "labeled" in which:
+        clouds["labeled"] = encode(scan.fields, {"label": result.label,
+                                                 "moving_prob": result.moving_prob},
+                                   scan.header, factory)
+    if "moving" in which or "static" in which:
+        moving, static = split_records(scan.fields, result.label, static_includes_out_of_range,
+                                       valid=scan.finite)
+        for name, idx in (("moving", moving), ("static", static)):
+            if name in which:
+                clouds[name] = encode(take_records(scan.fields, idx), {}, scan.header, factory)
+    return clouds
+
+
+
+def output_masks(label: np.ndarray, valid: np.ndarray,
+                 static_includes_out_of_range: bool = True) -> tuple[np.ndarray, np.ndarray]:
+    """The split of DESIGN.md: (moving, static) bool masks. Moving = valid points labelled 1;
+    static = valid points labelled 0, plus valid unknown (outside the grid) ones when asked.
+    Invalid points are in neither; the two are disjoint."""
+    static = label == LABEL_STATIC
+    if static_includes_out_of_range:
+        static |= label == LABEL_UNKNOWN
+    return valid & (label == LABEL_MOVING), valid & static
+
+MOS_TOPICS = {"labeled": "/mos/labeled", "moving": "/mos/moving", "static": "/mos/static"}
+MOS_ODOM_TOPIC = "/mos/odometry"
