@@ -4,8 +4,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from motionbev_core.io.semantickitti import mos_classes
 
-from motionbev_core.datasets.semantickitti import mos_classes
 from motionbev_core.errors import DatasetError
 from motionbev_core.io.recordings import (
     RECORDINGS,

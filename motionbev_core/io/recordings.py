@@ -28,15 +28,16 @@ from pathlib import Path
 
 import numpy as np
 
-from motionbev_core.datasets.rosbag import POINTCLOUD2, BagReader, jazzy_typestore
-from motionbev_core.datasets.semantickitti import (
+from motionbev_core.errors import DatasetError
+from motionbev_core.io.bag_messages import POINTCLOUD2, jazzy_typestore
+from motionbev_core.io.bag_reader import BagReader
+from motionbev_core.io.pointcloud2 import to_scan
+from motionbev_core.io.semantickitti import (
     KittiSequence,
     read_labels,
     read_points,
     read_poses_file,
 )
-from motionbev_core.errors import DatasetError
-from motionbev_core.pointcloud2 import to_scan
 from motionbev_core.scan import Scan
 
 POINT_DTYPE = np.dtype([("x", "<f4"), ("y", "<f4"), ("z", "<f4"), ("intensity", "<f4"),

@@ -1,7 +1,7 @@
 """Converters to rosbag2: any readable bag (ROS 1 ``.bag``, ROS1-profile MCAP, rosbag2), and a
 SemanticKITTI sequence folder.
 
-``convert_bag`` goes through :class:`~motionbev_core.datasets.rosbag.BagReader`, so every input
+``convert_bag`` goes through :class:`~motionbev_core.io.bag_reader.BagReader`, so every input
 kind takes the same path. (rosbags' own ``rosbags-convert`` handles ROS 1 ``.bag`` files but
 refuses ROS1-profile MCAP, which is why it is not wrapped.)
 
