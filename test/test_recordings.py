@@ -4,7 +4,6 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from motionbev_core.io.semantickitti import mos_classes
 
 from motionbev_core.errors import DatasetError
 from motionbev_core.io.recordings import (
@@ -14,6 +13,7 @@ from motionbev_core.io.recordings import (
     load_recording,
     read_kitti_sequence,
 )
+from motionbev_core.io.semantickitti import mos_classes
 
 
 def _rings(n_rings: int, per_ring: int) -> np.ndarray:
