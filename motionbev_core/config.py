@@ -91,7 +91,7 @@ class MotionImageConfig(_Strict):
 class MotionConfig(_Strict):
     """Sliding window of N = n_last + n_prev pose-aligned scans and its thresholds."""
 
-    mode: Literal["delayed", "no_delay"] = "delayed"
+    mode: Literal["delayed", "no_delay", "causal"] = "delayed"
     n_last: int = 4
     n_prev: int = 4
     feature_grid: Literal["reference", "network"] = "reference"
@@ -118,8 +118,8 @@ class MotionConfig(_Strict):
 
     @property
     def channels(self) -> int:
-        """Motion channels the network sees: N when delayed, only D0 when no-delay."""
-        return self.window if self.mode == "delayed" else 1
+        """Motion channels the network sees: N when delayed or causal, only D0 when no-delay."""
+        return 1 if self.mode == "no_delay" else self.window
 
     @property
     def delay_frames(self) -> int:

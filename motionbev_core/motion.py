@@ -30,6 +30,7 @@ import torch
 from motionbev_core.config import GridConfig, MotionConfig, MotionImageConfig
 from motionbev_core.errors import ConfigError, ScanError
 from motionbev_core.grid import PolarGrid
+from motionbev_core.motion_causal import CausalChannels
 from motionbev_core.scan import check_pose
 
 
@@ -210,7 +211,8 @@ class MotionWindow:
 
     ``delayed``: push() returns nothing until N scans are held, then the output of scan t-(N-1)
     with all N channels; flush() returns the rest. ``no_delay``: push() returns this scan's
-    "appeared" channel D0 at once (zeros while fewer than N scans are held).
+    "appeared" channel D0 at once (zeros while fewer than N scans are held). ``causal``: push()
+    returns this scan's N channels at once, from the last windows' images (``motion_causal``).
     """
 
     def __init__(self, motion: MotionConfig, grid: GridConfig | None = None) -> None:
@@ -229,6 +231,8 @@ class MotionWindow:
         # n - (position of each cell along its row counted from the far end), broadcastable
         self._near_rank = rank.reshape([-1 if a == geo.range_axis else 1 for a in (0, 1)])
         self._delayed = motion.mode == "delayed"
+        self._causal = CausalChannels(motion.n_last, motion.n_prev) \
+            if motion.mode == "causal" else None
         self._frames: deque[_Frame] = deque()
 
     @property
@@ -253,6 +257,8 @@ class MotionWindow:
         """End of sequence: every pending scan (with the channels it has), then empty."""
         out = [f.output() for f in self._frames] if self._delayed else []
         self._frames.clear()
+        if self._causal is not None:
+            self._causal.clear()
         return out
 
     def reset(self) -> list[MotionOutput]:
@@ -273,6 +279,11 @@ class MotionWindow:
         prev = self._height_span(keys[:cfg.n_prev], heights[:cfg.n_prev])
         last = self._height_span(keys[cfg.n_prev:], heights[cfg.n_prev:])
         appeared = self._residual(last, prev)
+        if self._causal is not None:
+            self._causal.update(appeared, self._residual(prev, last), newest.pose, keys[-1],
+                                lambda t: self.geometry.cell_keys(_transform(t, newest.xyz)),
+                                newest.channels)
+            return
         if not self._delayed:
             np.take(appeared, keys[-1], out=newest.channels[0], mode="clip")   # keys in range
             return

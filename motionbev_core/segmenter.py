@@ -25,7 +25,8 @@ from motionbev_core.motion import MotionWindow, is_time_jump
 from motionbev_core.scan import LABEL_UNKNOWN, Result, Scan
 
 WEIGHTS_DIR = Path(__file__).resolve().parent / "weights"
-BUNDLED_MODELS = {"delayed": "motionbev-lite-delayed.pt", "no_delay": "motionbev-lite-no-delay.pt"}
+BUNDLED_MODELS = {"delayed": "motionbev-lite-delayed.pt", "no_delay": "motionbev-lite-no-delay.pt",
+                  "causal": "motionbev-lite-causal.pt"}
 
 
 def bundled_model_path(mode: str) -> Path:

@@ -93,7 +93,8 @@ class NodeParams:
         "", "core config YAML (may start with 'preset: NAME'); replaces sensor_preset as the base "
         "config; the parameters below still override their fields")
     mode: str = _schema_param(
-        "motion.mode", "delayed: 8 motion channels, labels ~0.7 s late; no_delay: immediate")
+        "motion.mode", "delayed: 8 motion channels, labels ~0.7 s late; no_delay: immediate, D0 "
+        "only; causal: immediate, 8 channels of the last windows")
     max_gap_s: float = _schema_param(
         "motion.max_gap_s", "a stamp gap above this (or going backwards) restarts the window",
         bounds=(0.001, 3600.0))

@@ -20,7 +20,8 @@ from motionbev_core.errors import MotionBEVError
 console = Console()
 err_console = Console(stderr=True)
 
-Mode = Annotated[str, typer.Option(help="delayed (8 channels, 0.7 s lag) or no_delay (D0 only)")]
+Mode = Annotated[str, typer.Option(
+    help="delayed (8 channels, 0.7 s lag), no_delay (D0 only) or causal (8 past-window channels)")]
 Preset = Annotated[str, typer.Option(help="sensor preset: hdl64 vlp16 vlp32 os1-128 livox-avia")]
 ConfigOpt = Annotated[Path | None, typer.Option("--config", help="config YAML (instead of "
                                                 "--preset)")]
