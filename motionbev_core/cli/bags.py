@@ -15,9 +15,11 @@ from rich.text import Text
 
 from motionbev_core.cli.common import (
     ConfigOpt,
+    Force,
     Mode,
     ModelOpt,
     Preset,
+    Storage,
     console,
     one_line_errors,
     progress,
@@ -28,10 +30,6 @@ from motionbev_core.cli.common import (
 if TYPE_CHECKING:
     from motionbev_core.tools.bag import BagSummary
     from motionbev_core.tools.convert import ConvertSummary
-
-
-Storage = Annotated[str, typer.Option(help="output storage: mcap or sqlite3")]
-Force = Annotated[bool, typer.Option("--force", help="overwrite OUT if it exists")]
 
 
 def register(app: typer.Typer) -> None:

@@ -5,7 +5,7 @@ from __future__ import annotations
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
-from typing import Annotated
+from typing import Annotated, NoReturn
 
 import numpy as np
 import typer
@@ -27,6 +27,14 @@ ConfigOpt = Annotated[Path | None, typer.Option("--config", help="config YAML (i
                                                 "--preset)")]
 ModelOpt = Annotated[Path | None, typer.Option(help="TorchScript model file (default: the "
                                                "bundled one for the mode)")]
+Storage = Annotated[str, typer.Option(help="output storage: mcap or sqlite3")]
+Force = Annotated[bool, typer.Option("--force", help="overwrite OUT if it exists")]
+
+
+def fail(message: str) -> NoReturn:
+    """One red ``error:`` line on stderr, exit code 2."""
+    err_console.print(Text("error: ", style="red") + Text(message), soft_wrap=True)
+    raise typer.Exit(2)
 
 
 @contextmanager
@@ -35,8 +43,7 @@ def one_line_errors() -> Iterator[None]:
     try:
         yield
     except MotionBEVError as exc:
-        err_console.print(Text("error: ", style="red") + Text(str(exc)), soft_wrap=True)
-        raise typer.Exit(2) from None
+        fail(str(exc))
 
 
 @contextmanager

@@ -9,8 +9,8 @@ from typing import TYPE_CHECKING, Annotated
 
 import typer
 
-from motionbev_core import cli_ros
 from motionbev_core.cli import bags as cli_bags
+from motionbev_core.cli import render as cli_render
 from motionbev_core.cli.common import (
     ConfigOpt,
     Mode,
@@ -23,6 +23,7 @@ from motionbev_core.cli.common import (
     runtime_config,
     stage_table,
 )
+from motionbev_core.cli.plugins import register_plugins
 
 if TYPE_CHECKING:
     from motionbev_core.segmenter import Segmenter
@@ -30,7 +31,7 @@ if TYPE_CHECKING:
 app = typer.Typer(add_completion=False, no_args_is_help=True, pretty_exceptions_enable=False,
                   help="Online LiDAR moving-object segmentation (MotionBEV).")
 cli_bags.register(app)
-cli_ros.register(app)
+cli_render.register(app)
 
 
 @app.command()
@@ -216,6 +217,9 @@ def simulate(out: Path,
             paths = run_simulation(out, sequences, frames, sensor, seed, progress=tick)
     for path in paths:
         console.print(f"wrote {path}")
+
+
+register_plugins(app)
 
 
 def main() -> None:

@@ -1,9 +1,9 @@
-"""``motionbev play``, ``record``, ``demo`` and ``render``: recordings in and out of ROS.
+"""``motionbev play``, ``record`` and ``demo``: the ROS-side commands of the ``motionbev`` CLI.
 
-``register(app)`` adds them to the main app. ``play``, ``record`` and ``demo`` need rclpy: they
-import ``motionbev_ros`` inside the command, so ``import motionbev_core`` never imports rclpy,
-and a machine without ROS gets one line saying so. Typed errors become one line on stderr and
-exit code 2.
+setup.py registers each function in the ``motionbev.commands`` entry-point group, so the core
+CLI adds them without importing this package. They import rclpy (through ``tools``) only when
+they run: ``motionbev --help`` works without ROS, and ``motionbev play`` there answers with one
+line naming the ROS extra. Typed errors become one line on stderr and exit code 2.
 """
 
 from __future__ import annotations
@@ -18,31 +18,19 @@ import typer
 from rich.table import Table
 from rich.text import Text
 
-from motionbev_core.cli.common import Mode, console, err_console, one_line_errors
+from motionbev_core.cli.common import Force, Mode, Storage, console, fail, one_line_errors
+from motionbev_core.cli.plugins import needs_ros
 
 if TYPE_CHECKING:
     from motionbev_ros.tools.demo import DemoSummary
 
-Force = Annotated[bool, typer.Option("--force", help="overwrite OUT if it exists")]
-Storage = Annotated[str, typer.Option(help="output storage: mcap or sqlite3")]
 
-
-def register(app: typer.Typer) -> None:
-    app.command("play")(play)
-    app.command("record")(record)
-    app.command("demo")(demo)
-    app.command("render")(render)
-
-
-def _ros_module(name: str) -> ModuleType:
+def _ros_module(command: str, name: str) -> ModuleType:
     """Import ``motionbev_ros.tools.<name>``; without rclpy, one line and exit code 2."""
     try:
         return importlib.import_module(f"motionbev_ros.tools.{name}")
     except ImportError as exc:
-        err_console.print(Text("error: ", style="red") + Text(
-            f"this command needs ROS 2 Jazzy's rclpy ({exc}); source a ROS 2 install or "
-            "install the rclpy wheels"), soft_wrap=True)
-        raise typer.Exit(2) from None
+        fail(needs_ros(command, str(exc)))
 
 
 def _topic_list(values: list[str] | None) -> tuple[str, ...]:
@@ -66,7 +54,7 @@ def play(
     wait_timeout: Annotated[float, typer.Option(help="seconds to wait for them")] = 30.0,
 ) -> None:
     """Publish a bag onto ROS 2 in real time (for machines without rosbag2)."""
-    player = _ros_module("player")
+    player = _ros_module("play", "player")
     with one_line_errors():
         options = player.PlayOptions(rate=rate, loop=loop, clock=clock, clock_hz=clock_hz,
                                      topics=_topic_list(topics), start_delay_s=start_delay,
@@ -103,7 +91,7 @@ def record(
     force: Force = False,
 ) -> None:
     """Record topics into a rosbag2 (for machines without rosbag2)."""
-    recorder = _ros_module("recorder")
+    recorder = _ros_module("record", "recorder")
     with one_line_errors():
         summary = recorder.record_topics(out_bag, _topic_list(topics), duration, storage, force,
                                          stamp, reliability, wait_timeout)
@@ -126,7 +114,7 @@ def demo(
     rate: Annotated[float, typer.Option(help="playback speed factor")] = 0.5,
 ) -> None:
     """Simulate a drive, run it through motionbev_node on loopback ROS 2, score it, draw it."""
-    demo_module = _ros_module("demo")
+    demo_module = _ros_module("demo", "demo")
     with one_line_errors():
         options = demo_module.DemoOptions(out=out, frames=frames, sensor=sensor, model=model,
                                           mode=mode, rate=rate)
@@ -161,37 +149,3 @@ def _print_demo_summary(s: DemoSummary) -> None:
     for key, value in rows:
         table.add_row(key, value)
     console.print(table)
-
-
-def render(
-    source: Annotated[Path, typer.Argument(metavar="BAG_OR_SEQ", help="a bag with a labeled "
-                                           "cloud topic, or a SemanticKITTI sequence folder")],
-    out: Annotated[Path, typer.Option(help="PNG to write")] = Path("bev.png"),
-    frame: Annotated[int, typer.Option(help="frame index (bag: message on the topic; "
-                                       "negative: from the end)")] = 0,
-    topic: Annotated[str | None, typer.Option(help="labeled cloud topic (default: the only "
-                                              "'.../labeled')")] = None,
-    pred: Annotated[Path | None, typer.Option(help="predictions root (sequence input)")]
-    = None,
-    gt: Annotated[Path | None, typer.Option(help="bag input: the SemanticKITTI sequence it "
-                                            "was converted from, for TP/FP/FN colours")]
-    = None,
-    extent: Annotated[float, typer.Option(help="half width of the view (m)")] = 50.0,
-) -> None:
-    """Draw one labelled frame from above: static grey / moving red, or TP/FP/FN with GT."""
-    with one_line_errors():
-        from motionbev_core.errors import ConfigError
-        from motionbev_core.tools.render import bag_frame, is_sequence, render_frame, sequence_frame
-
-        if is_sequence(source):
-            if pred is None:
-                raise ConfigError(f"{source} is a sequence: pass --pred PRED_ROOT")
-            picked = sequence_frame(source, pred, frame)
-        else:
-            picked = bag_frame(source, frame, topic, gt)
-        gt_text = "" if picked.gt_moving is None else (
-            f", {int(picked.gt_moving.sum())} moving in ground truth")
-        path = render_frame(picked, out, f"{source.name} frame {picked.index}: {picked.moving} "
-                                         f"moving{gt_text}", extent)
-    console.print(f"wrote {path}: frame {picked.index}, {len(picked.label)} points, "
-                  f"{picked.moving} moving{gt_text}", soft_wrap=True, highlight=False)
