@@ -58,6 +58,7 @@ class Recording:
     scans: list[Scan]
     labels: list[np.ndarray | None]       # raw SemanticKITTI uint32 [N] per scan, or None
     description: str = ""
+    intensity_scale: float | None = 1.0   # the intensity's full scale (None: no fixed scale)
 
     @property
     def has_poses(self) -> bool:
@@ -165,7 +166,8 @@ def read_ouster_pcap(pcap: Path | str, meta: Path | str, poses: Path | str | Non
     source.close()
     if pose_list is not None and len(pose_list) != len(scans):
         raise DatasetError(f"{poses}: {len(pose_list)} poses for {len(scans)} scans")
-    return Recording(name, sensor, scans, [None] * len(scans), f"Ouster pcap {Path(pcap).name}")
+    return Recording(name, sensor, scans, [None] * len(scans), f"Ouster pcap {Path(pcap).name}",
+                     intensity_scale=255.0)
 
 
 def read_velodyne_bag(bag_dir: Path | str, model: str, name: str = "velodyne",
@@ -203,7 +205,8 @@ def read_velodyne_bag(bag_dir: Path | str, model: str, name: str = "velodyne",
                            str(msg.header.frame_id)))
     if not scans:
         raise DatasetError(f"{bag_dir}: no VelodyneScan messages")
-    return Recording(name, sensor, scans, [None] * len(scans), f"Velodyne {model} packets")
+    return Recording(name, sensor, scans, [None] * len(scans), f"Velodyne {model} packets",
+                     intensity_scale=255.0)
 
 
 def _sqlite_messages(db3: Path, msgtype: str) -> list[bytes]:
@@ -220,7 +223,8 @@ def _sqlite_messages(db3: Path, msgtype: str) -> list[bytes]:
 
 
 def read_pointcloud2_bag(path: Path | str, topic: str | None = None, name: str = "bag",
-                         sensor: str = "os1-128") -> Recording:
+                         sensor: str = "os1-128", intensity_scale: float | None = None
+                         ) -> Recording:
     """The PointCloud2 messages of any bag the project reads (rosbag2, ROS 1, ROS1-profile MCAP).
     "No return" points stay as NaN rows (as the node sees them); ``ring`` is the cloud's ring
     field when it has one, else the row of an organised cloud."""
@@ -238,7 +242,8 @@ def read_pointcloud2_bag(path: Path | str, topic: str | None = None, name: str =
             intensity = scan.intensity if scan.intensity is not None else np.zeros(len(scan))
             time = scan.time if scan.time is not None else np.zeros(len(scan))
             scans.append(_scan(scan.xyz, intensity, ring, time, scan.stamp_ns, scan.frame_id))
-    return Recording(name, sensor, scans, [None] * len(scans), f"PointCloud2 bag {Path(path).name}")
+    return Recording(name, sensor, scans, [None] * len(scans), f"PointCloud2 bag {Path(path).name}",
+                     intensity_scale=intensity_scale)
 
 
 def _relative(poses: np.ndarray) -> np.ndarray:
