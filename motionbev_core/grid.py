@@ -15,6 +15,8 @@ from motionbev_core.config import GridConfig
 from motionbev_core.errors import ScanError
 
 FEATURE_NAMES = ("off_rho", "off_phi", "off_z", "rho", "phi", "z", "x", "y", "intensity")
+# Intensity range of the data the models are trained on (KITTI's and the simulator's scale).
+INTENSITY_RANGE = (0.0, 1.0)
 
 
 @dataclass
@@ -26,6 +28,21 @@ class PolarProjection:
     in_grid: np.ndarray    # bool [M]: inside the bounds (always True when clipping)
     cell_key: np.ndarray   # int64 [M]: i_rho * phi_bins + i_phi
     voxel_key: np.ndarray  # int64 [M]: cell_key * z_bins + i_z
+
+
+def clean_intensity(values: np.ndarray) -> tuple[np.ndarray, int]:
+    """Intensity as the network may see it, and how many values were not finite.
+
+    Non-finite values become 0 (as for a cloud without intensity) and the rest is clipped to
+    :data:`INTENSITY_RANGE`, value by value, so one bad point changes no other point's input.
+    """
+    values = np.asarray(values, dtype=np.float32)
+    finite = np.isfinite(values)
+    bad = int(len(values) - np.count_nonzero(finite))
+    if bad == 0 and (len(values) == 0 or (values.min() >= INTENSITY_RANGE[0]
+                                          and values.max() <= INTENSITY_RANGE[1])):
+        return values, 0
+    return np.clip(np.where(finite, values, 0.0), *INTENSITY_RANGE).astype(np.float32), bad
 
 
 class PolarGrid:

@@ -19,7 +19,7 @@ import torch
 
 from motionbev_core.config import MotionBEVConfig
 from motionbev_core.errors import ModelConfigError, PoseError
-from motionbev_core.grid import PolarGrid, PolarProjection
+from motionbev_core.grid import PolarGrid, PolarProjection, clean_intensity
 from motionbev_core.model.modelfile import LoadedModel, load_model
 from motionbev_core.motion import MotionWindow, is_time_jump
 from motionbev_core.scan import LABEL_UNKNOWN, Result, Scan
@@ -102,6 +102,8 @@ class Segmenter:
         self.grid = PolarGrid(self.cfg.grid)
         self.window = MotionWindow(self.cfg.motion, self.cfg.grid)
         self.resets = 0
+        self.bad_intensity = 0  # points whose intensity was NaN / Inf (fed to the network as 0)
+        self.unscored = 0       # in-grid points the predictor gave no finite probability (255)
         self._last_stamp_ns: int | None = None
 
     @property
@@ -128,7 +130,10 @@ class Segmenter:
         t0 = time.perf_counter()
         finite_idx = np.flatnonzero(scan.finite)
         xyz = scan.xyz[finite_idx]
-        intensity = None if scan.intensity is None else scan.intensity[finite_idx]
+        intensity = None
+        if scan.intensity is not None:
+            intensity, bad = clean_intensity(scan.intensity[finite_idx])
+            self.bad_intensity += bad
         pending = _Pending(scan, finite_idx, self.grid.project(xyz, intensity))
         t1 = time.perf_counter()
         outputs = self.window.push(xyz, scan.pose, token=pending)
@@ -185,8 +190,13 @@ class Segmenter:
         sel = np.flatnonzero(proj.in_grid)
         if len(sel):
             point_idx = pending.finite_idx[sel]
-            label[point_idx], moving_prob[point_idx] = self.predictor.predict(
-                _subset(proj, sel), scan.xyz[point_idx], channels[sel])
+            pred, prob = self.predictor.predict(_subset(proj, sel), scan.xyz[point_idx],
+                                                channels[sel])
+            unscored = ~np.isfinite(prob)
+            if unscored.any():  # never a 0/1 label without a probability
+                pred = np.where(unscored, LABEL_UNKNOWN, pred).astype(np.uint8)
+                self.unscored += int(unscored.sum())
+            label[point_idx], moving_prob[point_idx] = pred, prob
         timings = dict(pending.timings_ms)
         timings["network"] = (time.perf_counter() - t0) * 1e3
         timings["total"] = sum(timings.values())

@@ -131,3 +131,31 @@ def test_grid_resolution_follows_the_model(segmenter):
     arch = segmenter.predictor.model.arch
     assert segmenter.cfg.grid.size == tuple(arch.grid_size)
     assert segmenter.cfg.grid.mask_out_of_grid
+
+
+
+def test_one_bad_intensity_changes_no_other_point(tmp_path, frames):
+    """A NaN / Inf / huge intensity once turned every in-grid point static with NaN prob."""
+    path, _ = _model_file(tmp_path, "no_delay")
+    seg = Segmenter(MotionBEVConfig().with_overrides(motion={"mode": "no_delay"}), path)
+    scan = frames[0].scan
+
+    def label(bad: float | None):
+        intensity = np.full(len(scan), 0.3, dtype=np.float32)
+        if bad is not None:
+            intensity[10] = bad
+        seg.reset()
+        (result,) = seg.push(Scan(xyz=scan.xyz, stamp_ns=scan.stamp_ns, intensity=intensity,
+                                  pose=scan.pose))
+        return result
+
+    clean = label(None)
+    others = np.arange(len(scan)) != 10
+    for bad in (np.nan, np.inf, -np.inf, 1e30):
+        dirty = label(bad)
+        np.testing.assert_array_equal(dirty.label[others], clean.label[others])
+        np.testing.assert_allclose(dirty.moving_prob[others], clean.moving_prob[others],
+                                   rtol=1e-5)
+        scored = dirty.label != LABEL_UNKNOWN
+        assert scored.sum() > 1000 and np.isfinite(dirty.moving_prob[scored]).all()
+    assert seg.bad_intensity == 3
