@@ -316,8 +316,9 @@ def test_cli_errors_are_one_line(tmp_path, frames, model_files, cli, case):
 def test_cli_force_overwrites_and_prints_summary(tmp_path, frames, model_files, cli):
     src = make_bag(tmp_path, "ros1", frames[:3])
     out = tmp_path / "out"
-    out.mkdir()
-    (out / "keep").write_text("old")
+    out.mkdir()  # an earlier output: --force may replace it
+    for name in ("metadata.yaml", "out_0.mcap"):
+        (out / name).write_text("old")
     result = cli("bag", src, out, "--model", model_files["no_delay"], "--mode", "no_delay",
                  "--force", "--storage", "sqlite3", "--no-static-includes-out-of-range")
     assert result.exit_code == 0, result.output

@@ -22,6 +22,8 @@ from motionbev_core.io.bag_messages import STORAGES, TopicSpec
 from motionbev_core.io.bag_reader import BagReader
 
 _WRITE_ERRORS = (WriterError, apsw.Error, OSError)
+# What a rosbag2 folder we wrote holds, besides metadata.yaml (sqlite3 side files included).
+BAG_FILE_SUFFIXES = (".mcap", ".db3", ".db3-shm", ".db3-wal", ".db3-journal")
 
 
 def check_output_path(out: Path, overwrite: bool, inputs: Sequence[Path] = ()) -> None:
@@ -31,10 +33,25 @@ def check_output_path(out: Path, overwrite: bool, inputs: Sequence[Path] = ()) -
         src_abs = Path(src).resolve()
         if out_abs == src_abs or out_abs in src_abs.parents or src_abs in out_abs.parents:
             raise BagError(f"output {out} overlaps input {src}; choose another output path")
-    if out.exists() and not overwrite:
-        raise BagError(f"output {out} exists; pass --force to overwrite it")
+    if out.exists() or out.is_symlink():
+        if not overwrite:
+            raise BagError(f"output {out} exists; pass --force to overwrite it")
+        if not looks_like_rosbag2(out):
+            raise BagError(f"output {out} exists and is not a rosbag2 folder (metadata.yaml and "
+                           "bag files only); --force replaces only such a folder")
     if not out.parent.is_dir():
         raise BagError(f"output folder {out.parent} does not exist")
+
+
+def looks_like_rosbag2(path: Path) -> bool:
+    """True for a real folder holding metadata.yaml and otherwise only bag files: what
+    ``--force`` may replace (never a symlink, a file or a folder with anything else in it)."""
+    if path.is_symlink() or not path.is_dir():
+        return False
+    entries = list(path.iterdir())
+    return (path / "metadata.yaml").is_file() and all(
+        e.is_file() and not e.is_symlink()
+        and (e.name == "metadata.yaml" or e.name.endswith(BAG_FILE_SUFFIXES)) for e in entries)
 
 
 @dataclass
@@ -108,7 +125,8 @@ class BagWriter:
             self._writer.close()
             self._writer = None
             if self.out.exists() and self.overwrite:
-                _remove(self.out)
+                check_output_path(self.out, self.overwrite)  # still a bag we may replace
+                shutil.rmtree(self.out)
             (self._tmp / self.out.name).rename(self.out)
         except _WRITE_ERRORS as exc:
             raise BagError(f"{self.out}: cannot finish the bag: {exc}") from exc
@@ -125,13 +143,6 @@ class BagWriter:
         tmp, self._tmp = self._tmp, None
         if tmp is not None:
             shutil.rmtree(tmp, ignore_errors=True)
-
-
-def _remove(path: Path) -> None:
-    if path.is_dir() and not path.is_symlink():
-        shutil.rmtree(path)
-    else:
-        path.unlink()
 
 
 def copy_connections(reader: BagReader, writer: BagWriter) -> dict[int, Connection]:

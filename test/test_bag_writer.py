@@ -1,0 +1,52 @@
+"""BagWriter: what --force may replace, and atomic output."""
+
+from __future__ import annotations
+
+import pytest
+
+from motionbev_core.errors import BagError
+from motionbev_core.io.bag_writer import BagWriter, check_output_path, looks_like_rosbag2
+
+
+def _earlier_bag(path, files=("metadata.yaml", "bag_0.mcap")):
+    path.mkdir()
+    for name in files:
+        (path / name).write_text("old")
+    return path
+
+
+@pytest.mark.parametrize("files", [("metadata.yaml", "b_0.mcap"),
+                                   ("metadata.yaml", "b.db3", "b.db3-wal", "b.db3-shm")])
+def test_force_replaces_an_earlier_bag(tmp_path, files):
+    out = _earlier_bag(tmp_path / "out", files)
+    assert looks_like_rosbag2(out)
+    with BagWriter(out, "mcap", overwrite=True):
+        pass
+    assert (out / "metadata.yaml").read_text() != "old"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["out"]
+
+
+@pytest.mark.parametrize("case", ["other-file", "no-metadata", "subfolder", "plain-file",
+                                  "symlink"])
+def test_force_refuses_what_is_not_our_bag(tmp_path, case):
+    """A typo such as ~/data for ~/data/out once deleted the whole folder."""
+    out = tmp_path / "out"
+    if case == "other-file":
+        _earlier_bag(out, ("metadata.yaml", "bag_0.mcap", "notes.txt"))
+    elif case == "no-metadata":
+        _earlier_bag(out, ("bag_0.mcap",))
+    elif case == "subfolder":
+        _earlier_bag(out)
+        (out / "sub").mkdir()
+    elif case == "plain-file":
+        out.write_text("precious")
+    else:
+        _earlier_bag(tmp_path / "real")
+        out.symlink_to(tmp_path / "real")
+    before = sorted(str(p.relative_to(tmp_path)) for p in tmp_path.rglob("*"))
+    with pytest.raises(BagError, match="is not a rosbag2 folder"):
+        check_output_path(out, overwrite=True)
+    with pytest.raises(BagError, match="is not a rosbag2 folder"), \
+            BagWriter(out, "mcap", overwrite=True):
+        pass
+    assert sorted(str(p.relative_to(tmp_path)) for p in tmp_path.rglob("*")) == before
