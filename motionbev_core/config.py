@@ -16,6 +16,11 @@ from pydantic import BaseModel, ConfigDict, ValidationError, model_validator
 from motionbev_core.errors import ConfigError
 
 PRESET_DIR = Path(__file__).resolve().parent / "sensors"
+DEFAULT_PRESET = "hdl64"
+
+MotionMode = Literal["delayed", "no_delay", "causal"]
+FeatureGrid = Literal["reference", "network"]
+Device = Literal["cpu", "cuda", "auto"]
 
 
 def _require(ok: bool, field: str, what: str) -> None:
@@ -91,10 +96,10 @@ class MotionImageConfig(_Strict):
 class MotionConfig(_Strict):
     """Sliding window of N = n_last + n_prev pose-aligned scans and its thresholds."""
 
-    mode: Literal["delayed", "no_delay", "causal"] = "delayed"
+    mode: MotionMode = "delayed"
     n_last: int = 4
     n_prev: int = 4
-    feature_grid: Literal["reference", "network"] = "reference"
+    feature_grid: FeatureGrid = "reference"
     image: MotionImageConfig = MotionImageConfig()
     min_height: float = 0.4
     max_height: float = 4.0
@@ -130,7 +135,7 @@ class ModelConfig(_Strict):
     """Which model file to run, and where."""
 
     path: str | None = None
-    device: Literal["cpu", "cuda", "auto"] = "cpu"
+    device: Device = "cpu"
     num_threads: int = 2
 
     @model_validator(mode="after")

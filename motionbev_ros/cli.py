@@ -18,7 +18,15 @@ import typer
 from rich.table import Table
 from rich.text import Text
 
-from motionbev_core.cli.common import Force, Mode, Storage, console, fail, one_line_errors
+from motionbev_core.cli.common import (
+    Force,
+    Mode,
+    SensorName,
+    Storage,
+    console,
+    fail,
+    one_line_errors,
+)
 from motionbev_core.cli.plugins import needs_ros
 
 if TYPE_CHECKING:
@@ -106,18 +114,18 @@ def record(
 def demo(
     out: Annotated[Path, typer.Option(help="output folder")] = Path("out/demo"),
     frames: Annotated[int, typer.Option(help="frames to simulate")] = 30,
-    sensor: Annotated[str, typer.Option(help="simulated sensor and node preset: hdl64 vlp16 "
-                                        "vlp32 os1-128 livox-avia")] = "hdl64",
+    sensor: Annotated[SensorName, typer.Option(help="simulated sensor and node preset")] =
+    "hdl64",
     model: Annotated[Path | None, typer.Option(help="TorchScript model (default: the "
                                                "bundled one)")] = None,
-    mode: Mode = "delayed",
+    mode: Mode = None,
     rate: Annotated[float, typer.Option(help="playback speed factor")] = 0.5,
 ) -> None:
     """Simulate a drive, run it through motionbev_node on loopback ROS 2, score it, draw it."""
     demo_module = _ros_module("demo", "demo")
     with one_line_errors():
         options = demo_module.DemoOptions(out=out, frames=frames, sensor=sensor, model=model,
-                                          mode=mode, rate=rate)
+                                          mode=mode or demo_module.DemoOptions.mode, rate=rate)
         summary = demo_module.run_demo(options, say=lambda text: console.print(
             Text(f"- {text}"), soft_wrap=True))
     _print_demo_summary(summary)

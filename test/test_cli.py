@@ -8,7 +8,9 @@ import pytest
 from typer.testing import CliRunner
 
 from motionbev_core.cli.main import app
+from motionbev_core.config import preset_names
 from motionbev_core.io.semantickitti import KittiSequence, read_predictions
+from motionbev_core.model.arch import ARCH_PRESETS
 from motionbev_core.model.modelfile import load_model
 
 runner = CliRunner(env={"COLUMNS": "200"})
@@ -68,11 +70,37 @@ def test_features_draws_a_picture(sim, tmp_path):
 @pytest.mark.parametrize("args", [
     ("kitti", "/nonexistent/seq", "--out", "/tmp/x"),
     ("import-checkpoint", "/nonexistent.pt", "/tmp/out.pt"),
-    ("export", "/tmp/out.pt", "--arch", "no-such-arch"),
-    ("kitti", "/tmp", "--out", "/tmp/x", "--preset", "no-such-preset"),
+    ("kitti", "/tmp", "--out", "/tmp/x", "--preset", "hdl64", "--config", "/tmp/c.yaml"),
 ])
 def test_errors_are_one_line_exit_2(args):
     result = runner.invoke(app, list(args))
     assert result.exit_code == 2
     lines = [ln for ln in result.output.splitlines() if ln.strip()]
     assert len(lines) == 1 and lines[0].startswith("error:"), result.output
+
+
+def test_a_config_files_values_are_not_overwritten_by_option_defaults(sim, tmp_path):
+    """Only the options given override a --config file (mode and feature grid here)."""
+    cfg = tmp_path / "cfg.yaml"
+    cfg.write_text("preset: vlp16\nmotion:\n  mode: no_delay\n  feature_grid: network\n")
+    png = tmp_path / "motion.png"
+    assert "motion features (no_delay, network grid)" in invoke(
+        "features", sim, "--config", cfg, "--png", png)
+    assert "motion features (delayed, network grid)" in invoke(
+        "features", sim, "--config", cfg, "--mode", "delayed", "--png", png)
+    assert "motion features (delayed, reference grid)" in invoke(
+        "features", sim, "--png", png)
+
+
+@pytest.mark.parametrize("option, choices", [
+    ("--mode", "delayed|no_delay|causal"),
+    ("--preset", "|".join(preset_names())),
+    ("--arch", "|".join(ARCH_PRESETS)),
+    ("--storage", "mcap|sqlite3"),
+])
+def test_help_lists_the_choices_of_the_schema_and_rejects_others(option, choices):
+    command = {"--arch": ["export", "m.pt"], "--storage": ["bag", "in", "out"]}.get(
+        option, ["kitti", "seq", "--out", "x"])
+    assert choices in invoke(command[0], "--help")
+    result = runner.invoke(app, [*command, option, "no-such-choice"])
+    assert result.exit_code == 2 and "'no-such-choice' is not one of" in result.output

@@ -51,9 +51,9 @@ def bag(
         help="nav_msgs/Odometry topic (default: the only one)")] = None,
     kiss_icp: Annotated[bool, typer.Option("--kiss-icp", help="estimate poses with KISS-ICP; "
                                            "adds /mos/odometry")] = False,
-    mode: Mode = "delayed",
+    mode: Mode = None,
     model: ModelOpt = None,
-    preset: Preset = "hdl64",
+    preset: Preset = None,
     config: ConfigOpt = None,
     storage: Storage = "mcap",
     force: Force = False,

@@ -5,7 +5,7 @@ from __future__ import annotations
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
-from typing import Annotated, NoReturn
+from typing import TYPE_CHECKING, Annotated, Literal, NoReturn
 
 import numpy as np
 import typer
@@ -14,20 +14,43 @@ from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, T
 from rich.table import Table
 from rich.text import Text
 
-from motionbev_core.config import MotionBEVConfig, load_preset, load_yaml
-from motionbev_core.errors import MotionBEVError
+from motionbev_core.config import (
+    DEFAULT_PRESET,
+    MotionBEVConfig,
+    MotionMode,
+    load_preset,
+    load_yaml,
+    preset_names,
+)
+from motionbev_core.errors import ConfigError, MotionBEVError
+from motionbev_core.io import StorageName
+from motionbev_core.model.arch import ARCH_PRESETS
+from motionbev_core.sim.sensors import SENSORS
 
 console = Console()
 err_console = Console(stderr=True)
 
-Mode = Annotated[str, typer.Option(
-    help="delayed (8 channels, 0.7 s lag), no_delay (D0 only) or causal (8 past-window channels)")]
-Preset = Annotated[str, typer.Option(help="sensor preset: hdl64 vlp16 vlp32 os1-128 livox-avia")]
+if TYPE_CHECKING:
+    PresetName = str
+    ArchName = str
+    SensorName = str
+else:  # Literals of the installed presets, so that typer checks them and --help lists them
+    PresetName = Literal[tuple(preset_names())]
+    ArchName = Literal[tuple(ARCH_PRESETS)]
+    SensorName = Literal[tuple(SENSORS)]
+
+# Options whose value a --config file can also set default to None ("not given"), so that
+# only what the command line names overrides the file.
+Mode = Annotated[MotionMode | None, typer.Option(
+    help="motion mode (default: the config's, else delayed): delayed (8 channels, 0.7 s lag), "
+         "no_delay (D0 only) or causal (8 past-window channels)")]
+Preset = Annotated[PresetName | None, typer.Option(
+    help=f"sensor preset (default: {DEFAULT_PRESET}; not with --config)")]
 ConfigOpt = Annotated[Path | None, typer.Option("--config", help="config YAML (instead of "
                                                 "--preset)")]
 ModelOpt = Annotated[Path | None, typer.Option(help="TorchScript model file (default: the "
                                                "bundled one for the mode)")]
-Storage = Annotated[str, typer.Option(help="output storage: mcap or sqlite3")]
+Storage = Annotated[StorageName, typer.Option(help="output storage")]
 Force = Annotated[bool, typer.Option("--force", help="overwrite OUT if it exists")]
 
 
@@ -65,11 +88,16 @@ def progress(label: str) -> Iterator[Callable[[int, int], None]]:
             bar.stop()
 
 
-def runtime_config(preset: str, mode: str, config: Path | None = None,
+def runtime_config(preset: str | None, mode: str | None, config: Path | None = None,
                    model: Path | None = None, **motion: object) -> MotionBEVConfig:
-    """The runtime config from a preset or YAML file plus CLI overrides."""
-    cfg = load_yaml(config) if config else load_preset(preset)
-    overrides: dict[str, dict[str, object]] = {"motion": {"mode": mode, **motion}}
+    """The runtime config from a preset or YAML file plus the CLI options given (not None)."""
+    if preset is not None and config is not None:
+        raise ConfigError("give --preset or --config, not both")
+    cfg = load_yaml(config) if config is not None else load_preset(preset or DEFAULT_PRESET)
+    overrides: dict[str, dict[str, object]] = {}
+    given = {k: v for k, v in {"mode": mode, **motion}.items() if v is not None}
+    if given:
+        overrides["motion"] = given
     if model is not None:
         overrides["model"] = {"path": str(model)}
     return cfg.with_overrides(**overrides)

@@ -12,10 +12,12 @@ import typer
 from motionbev_core.cli import bags as cli_bags
 from motionbev_core.cli import render as cli_render
 from motionbev_core.cli.common import (
+    ArchName,
     ConfigOpt,
     Mode,
     ModelOpt,
     Preset,
+    SensorName,
     console,
     one_line_errors,
     progress,
@@ -24,6 +26,7 @@ from motionbev_core.cli.common import (
     stage_table,
 )
 from motionbev_core.cli.plugins import register_plugins
+from motionbev_core.config import FeatureGrid
 
 if TYPE_CHECKING:
     from motionbev_core.segmenter import Segmenter
@@ -35,9 +38,10 @@ cli_render.register(app)
 
 
 @app.command()
-def features(seq_dir: Path, preset: Preset = "hdl64", mode: Mode = "delayed",
-             grid: Annotated[str, typer.Option(help="reference or network height images")] =
-             "reference",
+def features(seq_dir: Path, preset: Preset = None, mode: Mode = None,
+             grid: Annotated[FeatureGrid | None, typer.Option(
+                 help="height images of the motion features (default: the config's, else "
+                      "reference)")] = None,
              frame: Annotated[int, typer.Option(help="frame to draw (default: the middle)")] = -1,
              png: Annotated[Path, typer.Option(help="where to write the picture")] =
              Path("motion_bev.png"),
@@ -77,7 +81,8 @@ def features(seq_dir: Path, preset: Preset = "hdl64", mode: Mode = "delayed",
                 consume(outputs)
                 on_progress(fr.index + 1, len(seq))
             consume(window.flush())
-    console.print(stage_table(f"motion features ({mode}, {grid} grid)", {"push": push_ms}))
+    console.print(stage_table(f"motion features ({cfg.motion.mode}, {cfg.motion.feature_grid} "
+                              "grid)", {"push": push_ms}))
     share = stats["nonzero"] / max(stats["points"], 1)
     console.print(f"{stats['frames']} frames, {stats['points']} points, "
                   f"{100 * share:.2f}% with non-zero motion; picture: {picture}")
@@ -118,7 +123,7 @@ def _segment_kitti(seq_dir: Path, out: Path, build: Callable[[], Segmenter], tit
 @app.command()
 def kitti(seq_dir: Path,
           out: Annotated[Path, typer.Option(help="predictions root (benchmark layout)")],
-          model: ModelOpt = None, mode: Mode = "delayed", preset: Preset = "hdl64",
+          model: ModelOpt = None, mode: Mode = None, preset: Preset = None,
           config: ConfigOpt = None) -> None:
     """Segment a SemanticKITTI sequence; write .label predictions; print IoU if labels exist."""
     from motionbev_core.segmenter import Segmenter
@@ -130,12 +135,12 @@ def kitti(seq_dir: Path,
 @app.command()
 def baseline(seq_dir: Path,
              out: Annotated[Path, typer.Option(help="predictions root (benchmark layout)")],
-             mode: Mode = "delayed", preset: Preset = "hdl64", config: ConfigOpt = None) -> None:
+             mode: Mode = None, preset: Preset = None, config: ConfigOpt = None) -> None:
     """The geometric baseline (motion thresholds + connected components, no network)."""
     from motionbev_core.baseline import baseline_segmenter
 
-    cfg = runtime_config(preset, mode, config).with_overrides(grid={"mask_out_of_grid": True})
-    _segment_kitti(seq_dir, out, lambda: baseline_segmenter(cfg), " (no network)")
+    _segment_kitti(seq_dir, out, lambda: baseline_segmenter(runtime_config(
+        preset, mode, config).with_overrides(grid={"mask_out_of_grid": True})), " (no network)")
 
 
 @app.command()
@@ -155,12 +160,12 @@ def train(config: Annotated[Path, typer.Argument(help="training config YAML")],
 
 @app.command()
 def export(out_model: Path,
-           arch: Annotated[str, typer.Option(help="motionbev, motionbev-d0, motionbev-lite, "
-                                                  "motionbev-lite-d0")] = "motionbev-lite",
+           arch: Annotated[ArchName, typer.Option(help="network architecture")] =
+           "motionbev-lite",
            weights: Annotated[Path | None, typer.Option(
                help="training checkpoint (best.pt / last.pt); omitted: untrained weights")] =
            None,
-           mode: Mode = "delayed", preset: Preset = "hdl64", config: ConfigOpt = None) -> None:
+           mode: Mode = None, preset: Preset = None, config: ConfigOpt = None) -> None:
     """Write a TorchScript model file with its config embedded."""
     with one_line_errors():
         from motionbev_core.model.arch import get_preset
@@ -182,7 +187,7 @@ def export(out_model: Path,
 
 
 @app.command("import-checkpoint")
-def import_checkpoint(authors_pt: Path, out_model: Path, preset: Preset = "hdl64",
+def import_checkpoint(authors_pt: Path, out_model: Path, preset: Preset = None,
                       config: ConfigOpt = None) -> None:
     """Import the authors' published state_dict (e.g. MotionBEV-kitti-val-76.54.pt)."""
     with one_line_errors():
@@ -199,8 +204,7 @@ def import_checkpoint(authors_pt: Path, out_model: Path, preset: Preset = "hdl64
 def simulate(out: Path,
              sequences: Annotated[int, typer.Option(help="how many sequences")] = 3,
              frames: Annotated[int, typer.Option(help="frames per sequence")] = 200,
-             sensor: Annotated[str, typer.Option(help="hdl64 vlp16 vlp32 os1-128 livox-avia")] =
-             "hdl64",
+             sensor: Annotated[SensorName, typer.Option(help="simulated sensor")] = "hdl64",
              seed: Annotated[int, typer.Option(help="base seed (sequence i: SeedSequence([seed, "
                                                     "i]))")] = 0) -> None:
     """Write simulated SemanticKITTI-format sequences (labels include moving agents)."""

@@ -14,12 +14,14 @@ from rosbags.rosbag2 import StoragePlugin
 from rosbags.typesys import Stores, get_typestore
 from rosbags.typesys.store import Typestore
 
+from motionbev_core.io import StorageName
 from motionbev_core.stamps import split_stamp
 from motionbev_core.transforms import quat_from_matrix
 
 POINTCLOUD2 = "sensor_msgs/msg/PointCloud2"
 ODOMETRY = "nav_msgs/msg/Odometry"
-STORAGES = {"mcap": StoragePlugin.MCAP, "sqlite3": StoragePlugin.SQLITE3}
+STORAGES: dict[StorageName, StoragePlugin] = {"mcap": StoragePlugin.MCAP,
+                                              "sqlite3": StoragePlugin.SQLITE3}
 HEADER = "std_msgs/msg/Header"
 
 
