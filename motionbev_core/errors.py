@@ -43,3 +43,7 @@ class BagError(MotionBEVError):
 
 class TrainingError(MotionBEVError):
     """Training cannot go on (e.g. the loss diverged)."""
+
+
+class OutputError(MotionBEVError):
+    """An output path cannot be written (missing, read-only or not ours to replace)."""

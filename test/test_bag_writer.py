@@ -1,9 +1,15 @@
-"""BagWriter: what --force may replace, and atomic output."""
+"""Output paths: what --force may replace, and unwritable output folders."""
 
 from __future__ import annotations
 
-import pytest
+from pathlib import Path
 
+import pytest
+from helpers.bags import make_bag
+from helpers.scenes import street
+from typer.testing import CliRunner
+
+from motionbev_core.cli.main import app
 from motionbev_core.errors import BagError
 from motionbev_core.io.bag_writer import BagWriter, check_output_path, looks_like_rosbag2
 
@@ -50,3 +56,19 @@ def test_force_refuses_what_is_not_our_bag(tmp_path, case):
             BagWriter(out, "mcap", overwrite=True):
         pass
     assert sorted(str(p.relative_to(tmp_path)) for p in tmp_path.rglob("*")) == before
+
+
+UNWRITABLE = Path("/proc")  # no one, root included, can create a file there
+
+
+@pytest.mark.skipif(not UNWRITABLE.is_dir(), reason="needs Linux /proc")
+@pytest.mark.parametrize("command", ["bag", "convert", "export", "render"])
+def test_unwritable_output_folder_is_one_line(tmp_path, command):
+    src = make_bag(tmp_path, "mcap", street(frames=2))
+    out = UNWRITABLE / "motionbev-out"
+    args = {"bag": ["bag", src, out], "convert": ["convert", "bag", src, out],
+            "export": ["export", out], "render": ["render", src, "--out", out]}[command]
+    result = CliRunner().invoke(app, [str(a) for a in args])
+    assert result.exit_code == 2, result.output
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith(f"error: cannot write to {UNWRITABLE}: "), lines

@@ -62,10 +62,11 @@ def fail(message: str) -> NoReturn:
 
 @contextmanager
 def one_line_errors() -> Iterator[None]:
-    """Typed errors become one red line on stderr and exit code 2."""
+    """Typed errors, and the OS errors of files and folders, become one red line on stderr
+    and exit code 2."""
     try:
         yield
-    except MotionBEVError as exc:
+    except (MotionBEVError, OSError) as exc:
         fail(str(exc))
 
 

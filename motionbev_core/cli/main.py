@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import sys
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -11,6 +12,7 @@ import typer
 
 from motionbev_core.cli import bags as cli_bags
 from motionbev_core.cli import render as cli_render
+from motionbev_core.cli import signals
 from motionbev_core.cli.common import (
     ArchName,
     ConfigOpt,
@@ -168,11 +170,13 @@ def export(out_model: Path,
            mode: Mode = None, preset: Preset = None, config: ConfigOpt = None) -> None:
     """Write a TorchScript model file with its config embedded."""
     with one_line_errors():
+        from motionbev_core.io.paths import check_writable
         from motionbev_core.model.arch import get_preset
         from motionbev_core.model.modelfile import config_for_arch, export_model, load_model
         from motionbev_core.model.network import MotionBEVNet
         from motionbev_core.training.checkpoint import read_weights
 
+        check_writable(out_model.parent)
         arch_cfg = get_preset(arch)
         cfg = config_for_arch(arch_cfg, runtime_config(preset, mode, config))
         net = MotionBEVNet(arch_cfg)
@@ -227,6 +231,13 @@ register_plugins(app)
 
 
 def main() -> None:
-    """Entry point of the ``motionbev`` console script."""
-    app()
+    """Entry point of the ``motionbev`` console script. SIGTERM stops a command as Ctrl-C does
+    (clean-up runs, nothing partial is left); the exit code is then 128 + the signal."""
+    stopped = signals.install()
+    try:
+        app()
+    except SystemExit:
+        if stopped.exit_code is None:
+            raise
+        sys.exit(stopped.exit_code)
 

@@ -33,8 +33,10 @@ def render(
     """Draw one labelled frame from above: static grey / moving red, or TP/FP/FN with GT."""
     with one_line_errors():
         from motionbev_core.errors import ConfigError
+        from motionbev_core.io.paths import check_writable
         from motionbev_core.tools.render import bag_frame, is_sequence, render_frame, sequence_frame
 
+        check_writable(out.parent)
         if is_sequence(source):
             if pred is None:
                 raise ConfigError(f"{source} is a sequence: pass --pred PRED_ROOT")

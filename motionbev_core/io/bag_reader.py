@@ -35,6 +35,7 @@ from rosbags.rosbag2 import ReaderError as Reader2Error
 from rosbags.serde import SerdeError
 from rosbags.typesys import Stores, TypesysError, get_types_from_msg, get_typestore
 from rosbags.typesys.store import Typestore
+from zstandard import ZstdError
 
 from motionbev_core.errors import BagError
 from motionbev_core.io.bag_messages import HEADER, TopicSpec, jazzy_typestore
@@ -73,9 +74,11 @@ def _wrap_errors(path: Path, what: str) -> Callable[[Exception], BagError]:
     return wrap
 
 
-# Everything the libraries (rosbags, its sqlite driver apsw, mcap) raise on a damaged file.
+# Everything the libraries (rosbags, its sqlite driver apsw, mcap and its chunk decompressors)
+# raise on a damaged file; lz4 raises RuntimeError on a corrupt frame.
 _READ_ERRORS = (AnyReaderError, Reader1Error, Reader2Error, McapError, SerdeError, TypesysError,
-                apsw.Error, OSError, ValueError, KeyError, IndexError, AssertionError, EOFError)
+                apsw.Error, OSError, ValueError, KeyError, IndexError, AssertionError, EOFError,
+                ZstdError, RuntimeError)
 
 
 def detect_kind(path: Path) -> str:

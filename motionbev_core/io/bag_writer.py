@@ -20,6 +20,7 @@ from rosbags.rosbag2 import Writer, WriterError
 from motionbev_core.errors import BagError
 from motionbev_core.io.bag_messages import STORAGES, TopicSpec
 from motionbev_core.io.bag_reader import BagReader
+from motionbev_core.io.paths import check_writable
 
 _WRITE_ERRORS = (WriterError, apsw.Error, OSError)
 # What a rosbag2 folder we wrote holds, besides metadata.yaml (sqlite3 side files included).
@@ -41,6 +42,7 @@ def check_output_path(out: Path, overwrite: bool, inputs: Sequence[Path] = ()) -
                            "bag files only); --force replaces only such a folder")
     if not out.parent.is_dir():
         raise BagError(f"output folder {out.parent} does not exist")
+    check_writable(out.parent)
 
 
 def looks_like_rosbag2(path: Path) -> bool:
@@ -78,7 +80,11 @@ class BagWriter:
 
     def __enter__(self) -> BagWriter:
         check_output_path(self.out, self.overwrite)
-        self._tmp = Path(tempfile.mkdtemp(prefix=f".{self.out.name}.tmp-", dir=self.out.parent))
+        try:
+            self._tmp = Path(tempfile.mkdtemp(prefix=f".{self.out.name}.tmp-",
+                                              dir=self.out.parent))
+        except OSError as exc:
+            raise BagError(f"{self.out}: cannot create the bag: {exc}") from exc
         try:
             self._writer = Writer(self._tmp / self.out.name, version=9,
                                   storage_plugin=STORAGES[self.storage])

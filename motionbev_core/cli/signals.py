@@ -1,0 +1,44 @@
+"""SIGTERM stops a command exactly as Ctrl-C does, and no second signal interrupts the clean-up.
+
+``timeout``, systemd and ``docker stop`` send SIGTERM, whose default action kills Python without
+running ``finally`` blocks, so a bag writer could not delete its hidden temporary folder. With
+:func:`install`, the first SIGINT or SIGTERM raises KeyboardInterrupt in the main thread (every
+context manager cleans up); later ones are only reported, so a second Ctrl-C can no longer break
+into the clean-up or into an exit handler (torch's among them) with a traceback.
+"""
+
+from __future__ import annotations
+
+import signal
+import sys
+from dataclasses import dataclass
+from types import FrameType
+
+STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
+
+
+@dataclass
+class StopState:
+    """Which signal stopped the process (None while none has)."""
+
+    signum: int | None = None
+
+    @property
+    def exit_code(self) -> int | None:
+        """The shell's convention: 128 + the signal number (130 for SIGINT, 143 for SIGTERM)."""
+        return None if self.signum is None else 128 + self.signum
+
+    def _handle(self, signum: int, frame: FrameType | None) -> None:
+        if self.signum is None:
+            self.signum = signum
+            raise KeyboardInterrupt
+        print(f"{signal.Signals(signum).name} again: still cleaning up, please wait",
+              file=sys.stderr)
+
+
+def install() -> StopState:
+    """Route SIGINT and SIGTERM through one :class:`StopState` (call from the main thread)."""
+    state = StopState()
+    for sig in STOP_SIGNALS:
+        signal.signal(sig, state._handle)
+    return state
