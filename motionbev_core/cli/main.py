@@ -11,6 +11,7 @@ from typing import TYPE_CHECKING, Annotated
 import typer
 
 from motionbev_core.cli import bags as cli_bags
+from motionbev_core.cli import realcheck as cli_realcheck
 from motionbev_core.cli import render as cli_render
 from motionbev_core.cli import signals
 from motionbev_core.cli.common import (
@@ -37,6 +38,7 @@ app = typer.Typer(add_completion=False, no_args_is_help=True, pretty_exceptions_
                   help="Online LiDAR moving-object segmentation (MotionBEV).")
 cli_bags.register(app)
 cli_render.register(app)
+cli_realcheck.register(app)
 
 
 @app.command()

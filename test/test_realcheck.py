@@ -1,0 +1,65 @@
+"""The reality check (motionbev_core.tools.realcheck and ``motionbev realcheck``)."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+from helpers.scenes import street
+from test_baseline import _raw_labels
+from typer.testing import CliRunner
+
+from motionbev_core.cli.main import app
+from motionbev_core.config import load_preset
+from motionbev_core.io.recordings import Recording, default_data_root
+from motionbev_core.tools.realcheck import baseline_candidate, check, labels_from_folder
+
+
+@pytest.fixture(scope="module")
+def street_recording() -> tuple[Recording, list[np.ndarray]]:
+    frames = street(frames=12)
+    labels = [_raw_labels(f) if i % 2 else None for i, f in enumerate(frames)]
+    scans = [f.scan for f in frames]
+    return Recording("street", "hdl64", scans, labels), [s.pose for s in scans]
+
+
+def test_baseline_finds_the_moving_box_and_draws_the_last_labelled_scan(street_recording,
+                                                                        tmp_path: Path):
+    rec, poses = street_recording
+    cand = baseline_candidate(load_preset("hdl64"))
+    res = check(rec, poses, cand, rec.labels, tmp_path)
+    assert len(res.moving) == len(rec.scans) and res.labelled_frames == 6
+    assert res.iou is not None and res.iou > 0.3
+    tp, fp, fn = res.counts()
+    assert tp > 0 and tp + fn == sum(int((lab == 252).sum()) for lab in rec.labels
+                                     if lab is not None)
+    assert res.picture == tmp_path / "street--baseline.png" and res.picture.stat().st_size > 0
+    row = res.row()
+    assert row["frames"] == 12 and row["IoU %"] == round(100 * res.iou, 2)
+
+
+def test_labels_from_folder_fills_only_the_scans_that_have_a_file(street_recording,
+                                                                  tmp_path: Path):
+    rec, _ = street_recording
+    empty = Recording("r", "hdl64", rec.scans, [None] * len(rec.scans))
+    np.full(len(rec.scans[3]), 40, np.uint32).tofile(tmp_path / "000003.label")
+    labels = labels_from_folder(empty, tmp_path)
+    assert [i for i, lab in enumerate(labels) if lab is not None] == [3]
+    assert labels_from_folder(empty, None) == empty.labels
+
+
+def test_cli_runs_the_single_labelled_frame(tmp_path: Path):
+    if not default_data_root().is_dir():
+        pytest.skip("shared/data is absent")
+    result = CliRunner(env={"COLUMNS": "200"}).invoke(
+        app, ["realcheck", "--recording", "kitti-single", "--out", str(tmp_path)])
+    assert result.exit_code == 0, result.output
+    rows = json.loads((tmp_path / "table.json").read_text())
+    assert {r["model"] for r in rows} >= {"motionbev-lite-delayed", "baseline (delayed)"}
+    assert all(r["labelled"] == 1 and r["points/frame"] == 123389 for r in rows)
+    # one frame: no motion channel can be non-zero, so the baseline finds nothing
+    assert next(r for r in rows if r["model"] == "baseline (delayed)")["moving/frame"] == 0
+    assert (tmp_path / "table.md").read_text().count("\n") == len(rows) + 2
+    assert all(Path(r["picture"]).is_file() for r in rows)
