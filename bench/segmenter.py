@@ -24,7 +24,7 @@ from torch.utils.flop_counter import FlopCounterMode
 from motionbev_core.config import load_preset
 from motionbev_core.model.arch import get_preset
 from motionbev_core.model.modelfile import config_for_arch, export_model
-from motionbev_core.model.network import MotionBEVNet, column_max, occupied_columns, scatter_image
+from motionbev_core.model.network import MotionBEVNet, occupied_columns, scatter_image
 from motionbev_core.scan import Scan
 from motionbev_core.segmenter import BUNDLED_MODELS, WEIGHTS_DIR, Segmenter
 from motionbev_core.sim.sequence import simulate_sequence
@@ -50,9 +50,9 @@ def split_network(net: MotionBEVNet, feat: torch.Tensor, motion: torch.Tensor,
     key = index[:, 0] * w + index[:, 1]
     columns, inverse = occupied_columns(key, h * w)
     n = columns.numel()
-    pooled = net.pooled_point_features(feat, inverse, n)
+    pooled, motion_max = net.pooled_point_features(feat, motion, inverse, n)
     appearance = scatter_image(net.fea_compression(pooled), columns, 1, h, w)
-    motion_image = scatter_image(column_max(motion, inverse, n), columns, 1, h, w)
+    motion_image = scatter_image(motion_max, columns, 1, h, w)
     t1 = time.perf_counter()
     unet = net.BEV_model.network
     outc, unet.outc = unet.outc, torch.nn.Identity()

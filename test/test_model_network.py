@@ -196,13 +196,14 @@ def test_training_batch_backward_reaches_every_parameter():
 def test_chunked_eval_pooling_equals_whole_pooling():
     net = random_net()
     net.point_chunk = 37
-    feat, _, index, _, _ = random_inputs(TINY, 500)
+    feat, motion, index, _, _ = random_inputs(TINY, 500)
     key = index[:, 0] * TINY.grid_size[1] + index[:, 1]
     cols, inv = torch.unique(key, return_inverse=True)
     with torch.no_grad():
-        chunked = net.pooled_point_features(feat, inv, len(cols))
+        chunked, motion_max = net.pooled_point_features(feat, motion, inv, len(cols))
         whole = column_max(net.pt_model_in(feat), inv, len(cols))
     assert torch.allclose(chunked, whole, rtol=0, atol=1e-6)
+    assert torch.equal(motion_max, column_max(motion, inv, len(cols)))
 
 
 def test_occupied_columns_equals_unique():
@@ -219,9 +220,11 @@ def test_empty_scan_gives_empty_output():
     assert out.shape == (0, 2)
 
 
-@pytest.mark.parametrize("name", ["motionbev-lite", "motionbev-lite-d0"])
+@pytest.mark.parametrize("name", ["motionbev-lite", "motionbev-lite-d0", "motionbev-rt",
+                                  "motionbev-rt-d0"])
 def test_preset_grid_shapes_work(name):
-    """The lite grid (240 x 180: widths 180, 90, 45, 22, 11) runs end to end, scripted."""
+    """The lite grid (240 x 180: widths 180, 90, 45, 22, 11) and the rt grid (160 x 128)
+    run end to end, scripted."""
     arch = get_preset(name)
     net = torch.jit.script(random_net(arch))
     inputs = random_inputs(arch, 2000)

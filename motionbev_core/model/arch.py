@@ -97,11 +97,24 @@ REFERENCE_GRID = (480, 360, 32)
 _LITE = ArchConfig("motionbev-lite", motion_channels=8, grid_size=(240, 180, 16), width=8,
                    pointnet_dims=(32, 32), compression=16)
 
+# motionbev-rt: the real-time preset (a 10 Hz, 120k-point scan on 2 CPU cores). The network
+# forward of a 120k-point scan costs mostly per point (PointNet, column max, the final gather) and
+# at the full-resolution U-Net level, so the grid is 160 x 128 x 16 (0.30 m x 2.8 deg x 0.375 m
+# over the HDL-64 bounds; 128 phi bins halve evenly down to 8, so the ring padding wraps at every
+# level), the PointNet is (16, 16), compression 8 and width 6. Forward of the exported file,
+# interleaved in one process on a shared machine (1 thread, 30 runs): 0.54x the median of
+# motionbev-lite (width 8: 0.57x, width 4: 0.48x). See bench/network_flops.py.
+
+_RT = ArchConfig("motionbev-rt", motion_channels=8, grid_size=(160, 128, 16), width=6,
+                 pointnet_dims=(16, 16), compression=8)
+
 ARCH_PRESETS: dict[str, ArchConfig] = {
     "motionbev": ArchConfig("motionbev", motion_channels=8, grid_size=REFERENCE_GRID),
     "motionbev-d0": ArchConfig("motionbev-d0", motion_channels=1, grid_size=REFERENCE_GRID),
     "motionbev-lite": _LITE,
     "motionbev-lite-d0": _LITE.replace(name="motionbev-lite-d0", motion_channels=1),
+    "motionbev-rt": _RT,
+    "motionbev-rt-d0": _RT.replace(name="motionbev-rt-d0", motion_channels=1),
 }
 
 

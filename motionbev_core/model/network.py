@@ -164,20 +164,27 @@ class MotionBEVNet(nn.Module):
         self.fea_compression = nn.Sequential(nn.Linear(arch.pointnet_dims[-1], arch.compression),
                                              nn.ReLU())
 
-    def pooled_point_features(self, point_feat: Tensor, inverse: Tensor, n: int) -> Tensor:
-        """Column max of the PointNet output [n, D]. In eval mode the points run in chunks that
-        are max-reduced in place (same values, a fraction of the memory traffic); training runs
-        them at once so that the BatchNorm statistics cover the whole batch."""
+    def pooled_point_features(self, point_feat: Tensor, motion: Tensor, inverse: Tensor,
+                              n: int) -> tuple[Tensor, Tensor]:
+        """Column max of the PointNet output [n, D] and of the motion channels [n, C], in one
+        scatter per chunk (its cost is mostly per point, not per channel). In eval mode the
+        points run in chunks that are max-reduced in place (same values, a fraction of the memory
+        traffic); training runs them at once so that the BatchNorm statistics cover the whole
+        batch."""
         bias = self.pt_model_in.out.bias
         assert bias is not None
+        d = self.point_dim
         if self.training:
-            return column_max(self.pt_model_in.forward_unbiased(point_feat), inverse, n) + bias
-        pooled = point_feat.new_full((n, self.point_dim), float("-inf"))
-        chunk = self.point_chunk
-        for start in range(0, point_feat.size(0), chunk):
-            part = self.pt_model_in.forward_unbiased(point_feat[start:start + chunk])
-            max_into(pooled, part, inverse[start:start + chunk])
-        return pooled.add_(bias)
+            values = torch.cat([self.pt_model_in.forward_unbiased(point_feat), motion], dim=1)
+            pooled = column_max(values, inverse, n)
+        else:
+            pooled = point_feat.new_full((n, d + motion.size(1)), float("-inf"))
+            chunk = self.point_chunk
+            for start in range(0, point_feat.size(0), chunk):
+                part = self.pt_model_in.forward_unbiased(point_feat[start:start + chunk])
+                values = torch.cat([part, motion[start:start + chunk]], dim=1)
+                max_into(pooled, values, inverse[start:start + chunk])
+        return pooled[:, :d] + bias, pooled[:, d:]
 
     def forward(self, point_feat: Tensor, motion: Tensor, voxel_index: Tensor,
                 batch_index: Tensor, batch_size: int) -> Tensor:
@@ -187,12 +194,14 @@ class MotionBEVNet(nn.Module):
             raise ValueError(f"expected point_feat [M, {self.point_features}] and motion "
                              f"[M, {self.motion_channels}]")
         h, w = self.grid_rho, self.grid_phi
-        key = (batch_index * h + voxel_index[:, 0]) * w + voxel_index[:, 1]
+        key = voxel_index[:, 0] * w + voxel_index[:, 1]
+        if batch_size > 1:
+            key = key + batch_index * (h * w)
         columns, inverse = occupied_columns(key, batch_size * h * w)
         n = columns.numel()
-        pooled = self.pooled_point_features(point_feat, inverse, n)
+        pooled, motion_max = self.pooled_point_features(point_feat, motion, inverse, n)
         appearance = scatter_image(self.fea_compression(pooled), columns, batch_size, h, w)
-        motion_image = scatter_image(column_max(motion, inverse, n), columns, batch_size, h, w)
+        motion_image = scatter_image(motion_max, columns, batch_size, h, w)
         logits = self.BEV_model(appearance, motion_image, columns).view(n * self.grid_z, 2)
         return logits.index_select(0, inverse * self.grid_z + voxel_index[:, 2])
 
