@@ -61,6 +61,25 @@ def test_baseline_and_eval_agree_on_frame_count(sim, tmp_path):
     assert "10 frames" in invoke("eval", "--gt", sim, "--pred", tmp_path)
 
 
+def test_existing_predictions_are_refused_or_replaced_cleanly(sim, tmp_path):
+    """kitti/baseline once overwrote old predictions silently and left stale files behind."""
+    invoke("baseline", sim, "--out", tmp_path)
+    folder = tmp_path / "sequences" / "00" / "predictions"
+    stale = folder / "999999.label"
+    stale.write_bytes(b"")
+    first = sorted(folder.iterdir())
+    result = runner.invoke(app, ["baseline", str(sim), "--out", str(tmp_path)])
+    assert result.exit_code == 2, result.output
+    assert result.stderr.strip() == (f"error: {folder} already holds predictions; pass --force "
+                                     "to replace them")
+    assert sorted(folder.iterdir()) == first
+    invoke("baseline", sim, "--out", tmp_path, "--force")
+    assert sorted(p.name for p in folder.iterdir()) == [f"{n}.label"
+                                                        for n in KittiSequence(sim).frame_ids()]
+    assert sorted(p.name for p in folder.parent.iterdir()) == ["predictions"]
+    assert "10 frames" in invoke("eval", "--gt", sim, "--pred", tmp_path)
+
+
 def test_features_draws_a_picture(sim, tmp_path):
     png = tmp_path / "motion.png"
     out = invoke("features", sim, "--png", png, "--frame", "3")

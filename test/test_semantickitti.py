@@ -14,6 +14,7 @@ from motionbev_core.io.semantickitti import (
     lidar_poses,
     mos_classes,
     mos_to_label,
+    prediction_folder,
     predictions_dir,
     read_labels,
     read_points,
@@ -335,3 +336,16 @@ def test_real_frame_moving_labels():
     assert set(np.unique(semantic[moving]).tolist()) == {252, 254}
     assert set(np.unique(instance[moving]).tolist()) == {1, 2, 3}
     assert (mos == 0).sum() == ((semantic == 0) | (semantic == 1)).sum() > 0
+
+
+def test_interrupted_predictions_leave_nothing(tmp_path):
+    root = tmp_path / "pred"
+    with pytest.raises(KeyboardInterrupt), prediction_folder(root, "00") as tmp_root:
+        write_predictions(tmp_root, "00", 0, np.zeros(3, dtype=np.uint8))
+        raise KeyboardInterrupt
+    assert list(tmp_path.iterdir()) == []
+    with prediction_folder(root, "00") as tmp_root:
+        write_predictions(tmp_root, "00", 0, np.zeros(3, dtype=np.uint8))
+    assert [p.name for p in (root / "sequences" / "00").iterdir()] == ["predictions"]
+    assert [p.name for p in (root / "sequences" / "00" / "predictions").iterdir()] == [
+        "000000.label"]

@@ -34,6 +34,9 @@ from motionbev_core.config import FeatureGrid
 if TYPE_CHECKING:
     from motionbev_core.segmenter import Segmenter
 
+PredForce = Annotated[bool, typer.Option("--force", help="replace the sequence's existing "
+                                         "predictions in OUT")]
+
 app = typer.Typer(add_completion=False, no_args_is_help=True, pretty_exceptions_enable=False,
                   help="Online LiDAR moving-object segmentation (MotionBEV).")
 cli_bags.register(app)
@@ -105,18 +108,20 @@ def evaluate(gt: Annotated[list[Path], typer.Option(help="sequence folder with l
     console.print(rows_table(f"{names} vs {pred}: {report.n_frames} frames", report.to_rows()))
 
 
-def _segment_kitti(seq_dir: Path, out: Path, build: Callable[[], Segmenter], title: str) -> None:
+def _segment_kitti(seq_dir: Path, out: Path, build: Callable[[], Segmenter], title: str,
+                   force: bool) -> None:
     """Shared body of ``kitti`` and ``baseline``: segment, write predictions, print IoU."""
     from motionbev_core.evaluate import MosConfusion
-    from motionbev_core.io.semantickitti import KittiSequence
+    from motionbev_core.io.semantickitti import KittiSequence, prediction_folder
     from motionbev_core.tools.run import segment_sequence
 
     with one_line_errors():
         seq = KittiSequence(seq_dir)
-        seg = build()
-        confusion = MosConfusion() if seq.has_labels else None
-        with progress(f"segmenting {seq.name}") as on_progress:
-            stage_ms = segment_sequence(seq, seg, out, confusion, on_progress)
+        with prediction_folder(out, seq.name, overwrite=force) as pred_root:
+            seg = build()
+            confusion = MosConfusion() if seq.has_labels else None
+            with progress(f"segmenting {seq.name}") as on_progress:
+                stage_ms = segment_sequence(seq, seg, pred_root, confusion, on_progress)
     console.print(stage_table(f"{seg.model_name} ({seg.cfg.motion.mode}) ms per frame{title}",
                               stage_ms))
     console.print(f"predictions: {out}/sequences/{seq.name}/predictions")
@@ -128,23 +133,25 @@ def _segment_kitti(seq_dir: Path, out: Path, build: Callable[[], Segmenter], tit
 def kitti(seq_dir: Path,
           out: Annotated[Path, typer.Option(help="predictions root (benchmark layout)")],
           model: ModelOpt = None, mode: Mode = None, preset: Preset = None,
-          config: ConfigOpt = None) -> None:
+          config: ConfigOpt = None, force: PredForce = False) -> None:
     """Segment a SemanticKITTI sequence; write .label predictions; print IoU if labels exist."""
     from motionbev_core.segmenter import Segmenter
 
     _segment_kitti(seq_dir, out, lambda: Segmenter(runtime_config(preset, mode, config, model)),
-                   "")
+                   "", force)
 
 
 @app.command()
 def baseline(seq_dir: Path,
              out: Annotated[Path, typer.Option(help="predictions root (benchmark layout)")],
-             mode: Mode = None, preset: Preset = None, config: ConfigOpt = None) -> None:
+             mode: Mode = None, preset: Preset = None, config: ConfigOpt = None,
+             force: PredForce = False) -> None:
     """The geometric baseline (motion thresholds + connected components, no network)."""
     from motionbev_core.baseline import baseline_segmenter
 
     _segment_kitti(seq_dir, out, lambda: baseline_segmenter(runtime_config(
-        preset, mode, config).with_overrides(grid={"mask_out_of_grid": True})), " (no network)")
+        preset, mode, config).with_overrides(grid={"mask_out_of_grid": True})), " (no network)",
+        force)
 
 
 @app.command()

@@ -14,14 +14,18 @@ Poses are returned in the LiDAR frame relative to the first scan,
 
 from __future__ import annotations
 
+import shutil
+import tempfile
 import warnings
 from collections.abc import Iterable, Iterator, Sequence
+from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
-from motionbev_core.errors import DatasetError, PoseError
+from motionbev_core.errors import DatasetError, OutputError, PoseError
+from motionbev_core.io.paths import check_writable
 from motionbev_core.scan import LABEL_MOVING, LABEL_STATIC, LABEL_UNKNOWN, Scan, check_pose
 
 UNLABELED = 0
@@ -314,6 +318,49 @@ def _frame_name(frame: int | str) -> str:
 def predictions_dir(pred_root: Path | str, seq_name: str) -> Path:
     """Benchmark layout: ``pred_root/sequences/<seq>/predictions``."""
     return Path(pred_root) / "sequences" / seq_name / "predictions"
+
+
+@contextmanager
+def prediction_folder(pred_root: Path | str, seq_name: str,
+                      overwrite: bool = False) -> Iterator[Path]:
+    """A temporary predictions root for one sequence, moved into place when the block ends well.
+
+    Afterwards ``predictions_dir(pred_root, seq_name)`` holds exactly this run's files; when
+    the block raises (Ctrl-C and SIGTERM included) nothing new is left. Existing predictions
+    are refused unless ``overwrite``, and even then only a folder of ``.label`` files is
+    replaced.
+    """
+    final = predictions_dir(pred_root, seq_name)
+    if final.exists() or final.is_symlink():
+        if not overwrite:
+            raise OutputError(f"{final} already holds predictions; pass --force to replace them")
+        if final.is_symlink() or not final.is_dir() or any(
+                not p.is_file() or p.suffix != ".label" for p in final.iterdir()):
+            raise OutputError(f"{final} holds more than .label files; --force replaces only a "
+                              "folder of predictions")
+    existing = next(p for p in (final.parent, *final.parent.parents) if p.exists())
+    check_writable(existing)
+    final.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=".predictions.tmp-", dir=final.parent))
+    done = False
+    try:
+        yield tmp
+        written = predictions_dir(tmp, seq_name)
+        written.mkdir(parents=True, exist_ok=True)
+        if final.exists():
+            shutil.rmtree(final)
+        written.rename(final)
+        done = True
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+        if not done:  # the folders this run created, when they stayed empty
+            for folder in (final.parent, *final.parent.parents):
+                if folder == existing:
+                    break
+                try:
+                    folder.rmdir()
+                except OSError:
+                    break
 
 
 def write_predictions(
