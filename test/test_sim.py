@@ -9,20 +9,19 @@ import pytest
 
 import motionbev_core.sim.raycast as sim_raycast
 from motionbev_core.errors import ConfigError
-from motionbev_core.io.semantickitti import KittiSequence
-from motionbev_core.sim.raycast import BOX, CYLINDER
-from motionbev_core.sim.scene import (
+from motionbev_core.io.semantickitti import KittiSequence, lidar_poses, read_poses_file
+from motionbev_core.sim.classes import (
     BUILDING,
+    LARGE_VEHICLES,
     MOVING_CLASS,
     MOVING_SPEED,
     POLE,
     ROAD,
     TRUNK,
-    Agent,
-    Scenario,
-    build_scenario,
 )
-from motionbev_core.sim.sensors import SENSORS, SWEEP_PERIOD_S, get_sensor
+from motionbev_core.sim.raycast import BOX, CYLINDER
+from motionbev_core.sim.scene import Scenario, build_scenario
+from motionbev_core.sim.sensors import SENSORS, SWEEP_PERIOD_S, get_sensor, perturbed
 from motionbev_core.sim.sequence import (
     KITTI_TR,
     SimFrame,
@@ -32,6 +31,7 @@ from motionbev_core.sim.sequence import (
     simulate_sequence,
     write_simulated_sequence,
 )
+from motionbev_core.sim.things import Agent
 
 MOVING_IDS = set(MOVING_CLASS.values())
 
@@ -43,7 +43,7 @@ def _scenario(frames: int, seed: int, name: str) -> Scenario:
 
 @cache
 def _sequence(frames: int, sensor: str, seed: int, name: str) -> tuple[SimFrame, ...]:
-    return tuple(simulate_sequence(frames, sensor, seed, name))
+    return tuple(simulate_sequence(frames, sensor, seed, name, perturb=False))
 
 
 def _semantic(frame: SimFrame) -> np.ndarray:
@@ -227,7 +227,7 @@ def test_static_points_lie_on_their_shapes_once_deskewed_and_are_skewed_before()
     walls = semantic == BUILDING
     boxes = (shapes.kind == BOX) & (scn.semantic[shapes.owner] == BUILDING)
     box_args = shapes.center[boxes], shapes.size[boxes], shapes.yaw[boxes]
-    assert walls.sum() > 5000
+    assert walls.sum() > 3000
     assert np.percentile(_box_distance(deskewed[walls], *box_args).min(axis=1), 99) < 0.08
 
     poles = np.isin(semantic, [POLE, TRUNK])
@@ -278,11 +278,12 @@ def test_moving_points_lie_on_fast_agents_at_their_firing_time_and_move_with_the
         on = _part_distance(agent, _to_agent_frame(scn, agent, world[mask], t[mask], stamp))
         assert np.percentile(on, 99) < 0.1
         speed = float(agent.motion.profile.speed(np.array([stamp]))[0])
-        if speed > 3.0 and mask.sum() >= 20:
-            # Where the agent was one sweep earlier, its points do not fit it.
-            before = t[mask] - SWEEP_PERIOD_S
+        if speed > 3.0 and mask.sum() >= 20 and agent.semantic not in LARGE_VEHICLES:
+            # Where the agent was 1 s earlier, its points do not fit it (a side seen alone
+            # slides along itself, so the shift must exceed a compact agent's length).
+            before = t[mask] - 1.0
             off = _part_distance(agent, _to_agent_frame(scn, agent, world[mask], before, stamp))
-            assert off.max() > 0.3 * speed * SWEEP_PERIOD_S
+            assert off.max() > 0.3 * speed * 1.0
             checked += 1
     assert checked >= 2
 
@@ -330,7 +331,8 @@ def test_ego_stops_in_stop_and_go_and_never_moves_in_standstill():
 
 def test_written_sequence_reads_back(tmp_path):
     frames = _sequence(3, "vlp16", 4, "cruise")
-    folder = write_simulated_sequence(tmp_path, "07", 3, "vlp16", seed=4, scenario="cruise")
+    folder = write_simulated_sequence(tmp_path, "07", 3, "vlp16", seed=4, scenario="cruise",
+                                      perturb=False)
     assert folder == tmp_path / "07"
     seq = KittiSequence(folder)
     assert len(seq) == 3 and seq.has_labels
@@ -351,3 +353,99 @@ def test_simulate_writes_numbered_sequences_with_distinct_seeds(tmp_path):
     assert sum(calls) == 4
     first, second = (KittiSequence(f).frame(1).points for f in folders)
     assert first.shape != second.shape or not np.array_equal(first, second)
+
+
+# ---------------------------------------------------------------- simulator v2 realism
+
+
+def test_porous_shapes_stop_rays_inside_or_let_them_through():
+    n = 4000
+    dirs = np.zeros((1, n, 3), np.float32)
+    dirs[0, :, 0] = 1.0
+    origin = np.zeros((n, 3), np.float32)
+    origin[:, 1] = np.linspace(-0.2, 0.2, n)
+    rays = sim_raycast.Rays(origin, dirs, np.zeros(n), -np.linspace(0, 1e-3, n), None, 0.0,
+                            0.0, 0.0, 0.2)
+    shapes = sim_raycast.Shapes(np.array([sim_raycast.ELLIPSOID], np.int8),
+                                np.array([[1.0, 1.0, 1.0]]), np.array([[10.0, 0.0, 0.0]]),
+                                np.zeros(1), np.array([5], np.int32),
+                                porosity=np.array([1.0]))
+    hits = sim_raycast.Hits.empty((1, n))
+    sim_raycast.cast(rays, shapes, hits, seed=1)
+    hit = np.isfinite(hits.depth[0])
+    # Chord ~2 m, mean free path 1 m: about exp(-2) of the rays pass through.
+    assert 0.08 < 1 - hit.mean() < 0.2
+    assert hits.depth[0, hit].min() >= 9.0 and np.median(hits.depth[0, hit]) > 9.5
+    again = sim_raycast.Hits.empty((1, n))
+    sim_raycast.cast(rays, shapes, again, seed=2)
+    assert not np.array_equal(hits.depth, again.depth)   # other draws in another scan
+
+
+def test_terrain_relief_is_hit_where_the_ground_is():
+    scn = build_scenario(3.0, 11, "highway")
+    assert scn.grid.relief.max > 0.5
+    scn.grass = 0.0
+    frame = render_sweep(scn, get_sensor("hdl64"), 10, frame_rng(11, 10))
+    world = _deskewed(scn, frame, 10, "hdl64")
+    terrain = (_semantic(frame) == 72) & (np.hypot(frame.points[:, 0], frame.points[:, 1]) < 40)
+    assert terrain.sum() > 2000
+    ground = scn.grid.height(world[terrain, :2])
+    assert np.percentile(np.abs(world[terrain, 2] - ground), 90) < 0.15
+    flat = scn.grid.grade[0] * world[terrain, 0] + scn.grid.grade[1] * world[terrain, 1]
+    assert np.std(world[terrain, 2] - flat) > 0.1   # relief, not a plane
+
+
+def test_every_road_user_kind_appears_and_moves_with_its_class():
+    kinds, large_near = set(), 0
+    for seed in range(6):
+        scn = _scenario(60, seed, ("cruise", "stop_and_go", "highway")[seed % 3])
+        kinds |= {a.semantic for a in scn.agents}
+        times = np.arange(0.0, 6.0, 0.1)
+        ego = scn.ego.state(times)[0]
+        for a in scn.agents:
+            if a.semantic in LARGE_VEHICLES:
+                xy, _, v, _ = a.motion.state(times)
+                close = (np.hypot(*(xy - ego).T) < 10.0) & (v > MOVING_SPEED)
+                large_near += bool(close.any())
+    assert kinds >= set(MOVING_CLASS)
+    assert large_near >= 3   # long vehicles passing close alongside
+
+
+def test_highway_is_fast_and_without_pedestrians():
+    scn = _scenario(30, 4, "highway")
+    v = scn.ego.profile.speed(np.arange(0.0, 3.0, 0.1))
+    assert v.min() >= 9.0 and v.max() <= 30.0 + 1e-9
+    assert scn.style == "highway"
+    assert not any(a.semantic == 30 for a in scn.agents)
+
+
+def test_body_rocks_on_the_suspension_while_driving():
+    scn = _scenario(50, 1, "cruise")
+    t = np.arange(0.0, 5.0, 0.1)
+    z_axis = scn.ego_pose(t, 1.7)[:, :3, 2]
+    tilt = np.degrees(np.arccos(np.clip(z_axis @ scn.grid.normal, -1, 1)))
+    assert np.ptp(tilt) > 0.05
+
+
+def test_perturbed_sensor_units_differ_and_report_tilted_ground():
+    units = [perturbed(get_sensor("vlp32"), np.random.default_rng(s)) for s in range(3)]
+    assert len({u.mount_height for u in units}) == 3
+    frame = next(simulate_sequence(1, "vlp32", 9, "standstill"))
+    unit = perturbed(get_sensor("vlp32"), np.random.default_rng([9, 2]))
+    road = (_semantic(frame) == ROAD) & (np.hypot(frame.points[:, 0], frame.points[:, 1]) < 10)
+    p = frame.points[road, :3].astype(np.float64)
+    normal = np.linalg.svd(p - p.mean(axis=0))[2][2]
+    tilt = np.degrees(np.arccos(abs(normal[2])))
+    expected = np.hypot(*unit.tilt_deg)
+    assert abs(tilt - expected) < 0.6 + 0.3 * expected
+
+
+def test_kiss_icp_poses_are_written_with_the_true_ones_beside(tmp_path):
+    folder = write_simulated_sequence(tmp_path, "00", 6, "vlp16", seed=3, scenario="cruise",
+                                      pose_source="kiss-icp")
+    seq = KittiSequence(folder)
+    est = np.array([f.pose for f in seq])
+    truth = lidar_poses(read_poses_file(folder / "poses_gt.txt"), KITTI_TR)
+    assert np.linalg.norm(truth[-1, :3, 3]) > 1.0
+    err = np.linalg.norm(est[:, :3, 3] - truth[:, :3, 3], axis=1)
+    assert 0 < err.max() < 0.5

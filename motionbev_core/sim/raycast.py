@@ -9,6 +9,10 @@ the rays that can see it: its azimuth interval as seen from the sensor selects a
 columns and its elevation interval a slice of rows, widened by the sensor's motion,
 turn and tilt during the sweep and by the primitive's own motion. Primitives are cast
 near to far, and one that lies behind every ray's current hit is skipped.
+
+Porous primitives (foliage, hedges, mesh fences) stop a ray at a random depth inside them,
+exponential with their mean free path, or let it through when that depth lies beyond their far
+side. The draw is a hash of (seed, owner, ray), so it does not depend on the culling.
 """
 
 from __future__ import annotations
@@ -28,7 +32,8 @@ class Shapes:
     ``center`` [P, 3]: box / ellipsoid centre, cylinder base centre; ``yaw`` [P]; both at
     the scan stamp. Moving shapes follow ``center + vel * tau + acc * tau^2 / 2`` (and the
     same for yaw, the 4th component of ``vel`` / ``acc`` [P, 4]) at tau s from the stamp.
-    ``owner``: the id written into the hit buffer.
+    ``owner``: the id written into the hit buffer. ``porosity`` [P]: mean free path (m) of a
+    ray inside the shape, 0 for solid ones (boxes and ellipsoids only).
     """
 
     kind: np.ndarray
@@ -38,6 +43,7 @@ class Shapes:
     owner: np.ndarray
     vel: np.ndarray | None = None
     acc: np.ndarray | None = None
+    porosity: np.ndarray | None = None
 
     def __len__(self) -> int:
         return len(self.kind)
@@ -96,7 +102,7 @@ def _hit_box(o, d, h):
         t2 = (h[k] - o[k]) * inv
         t_near = np.maximum(t_near, np.minimum(t1, t2))
         t_far = np.minimum(t_far, np.maximum(t1, t2))
-    return np.where((t_near <= t_far) & (t_near > 0), t_near, np.float32(np.inf))
+    return np.where((t_near <= t_far) & (t_near > 0), t_near, np.float32(np.inf)), t_far
 
 
 def _hit_cylinder(o, d, size):
@@ -112,7 +118,8 @@ def _hit_cylinder(o, d, size):
     xt, yt = o[0] + t_top * d[0], o[1] + t_top * d[1]
     top = (t_top > 0) & (xt * xt + yt * yt <= r * r)
     inf = np.float32(np.inf)
-    return np.minimum(np.where(side, t_side, inf), np.where(top, t_top, inf))
+    t = np.minimum(np.where(side, t_side, inf), np.where(top, t_top, inf))
+    return t, t
 
 
 def _hit_ellipsoid(o, d, radii):
@@ -122,8 +129,9 @@ def _hit_ellipsoid(o, d, radii):
     b = o[0] * d[0] + o[1] * d[1] + o[2] * d[2]
     c = o[0] * o[0] + o[1] * o[1] + o[2] * o[2] - 1.0
     disc = b * b - a * c
-    t = (-b - np.sqrt(np.maximum(disc, 0.0))) / a
-    return np.where((disc >= 0) & (t > 0), t, np.float32(np.inf))
+    root = np.sqrt(np.maximum(disc, 0.0))
+    t = (-b - root) / a
+    return np.where((disc >= 0) & (t > 0), t, np.float32(np.inf)), (-b + root) / a
 
 
 _HIT = {BOX: _hit_box, CYLINDER: _hit_cylinder, ELLIPSOID: _hit_ellipsoid}
@@ -239,8 +247,23 @@ def _row_slice(rays: Rays, el_lo: float, el_hi: float) -> slice:
 # ---------------------------------------------------------------- casting
 
 
-def cast(rays: Rays, shapes: Shapes, hits: Hits) -> int:
-    """Cast ``rays`` against ``shapes`` into ``hits``; return how many ray tests ran."""
+def ray_uniform(seed: int, owner: int, rows: slice, cols: slice) -> np.ndarray:
+    """Uniform (0, 1) draws [rows, cols], a hash of (seed, owner, row, column)."""
+    r = np.arange(rows.start, rows.stop, dtype=np.uint64)[:, None]
+    c = np.arange(cols.start, cols.stop, dtype=np.uint64)[None, :]
+    x = (np.uint64(seed & 0xFFFFFFFF) * np.uint64(0x9E3779B97F4A7C15)
+         ^ np.uint64(owner) * np.uint64(0xC2B2AE3D27D4EB4F))
+    x = x ^ (r * np.uint64(0x165667B19E3779F9)) ^ (c * np.uint64(0x27D4EB2F165667C5))
+    x = (x ^ (x >> np.uint64(30))) * np.uint64(0xBF58476D1CE4E5B9)
+    x = (x ^ (x >> np.uint64(27))) * np.uint64(0x94D049BB133111EB)
+    x = x ^ (x >> np.uint64(31))
+    return ((x >> np.uint64(11)).astype(np.float64) + 0.5) / float(1 << 53)
+
+
+def cast(rays: Rays, shapes: Shapes, hits: Hits, seed: int = 0) -> int:
+    """Cast ``rays`` against ``shapes`` into ``hits``; return how many ray tests ran.
+
+    ``seed`` drives the porous shapes' stochastic returns."""
     if len(shapes) == 0:
         return 0
     bounds = _bounds(shapes, rays)
@@ -253,11 +276,12 @@ def cast(rays: Rays, shapes: Shapes, hits: Hits) -> int:
             for cols in _column_slices(rays, bounds.az_lo[p], bounds.az_hi[p], bounds.full[p]):
                 if not (hits.depth[rows, cols] > bounds.near[p]).any():
                     continue
-                tests += _cast_one(rays, shapes, int(p), rows, cols, hits)
+                tests += _cast_one(rays, shapes, int(p), rows, cols, hits, seed)
     return tests
 
 
-def _cast_one(rays: Rays, shapes: Shapes, p: int, rows: slice, cols: slice, hits: Hits) -> int:
+def _cast_one(rays: Rays, shapes: Shapes, p: int, rows: slice, cols: slice, hits: Hits,
+              seed: int) -> int:
     origin = rays.origin[cols]
     dirs = rays.dirs[rows, cols]
     center, yaw = shapes.center[p], shapes.yaw[p]
@@ -272,7 +296,12 @@ def _cast_one(rays: Rays, shapes: Shapes, p: int, rows: slice, cols: slice, hits
          dirs[..., 2])
     kind = int(shapes.kind[p])
     size = shapes.size[p].astype(np.float32)
-    t = _HIT[kind](o, d, size)
+    t, t_far = _HIT[kind](o, d, size)
+    porosity = 0.0 if shapes.porosity is None else float(shapes.porosity[p])
+    if porosity > 0:
+        depth = -porosity * np.log(ray_uniform(seed, int(shapes.owner[p]), rows, cols))
+        inside = t + depth.astype(np.float32)
+        t = np.where(inside < t_far, inside, np.float32(np.inf))
     better = hits.update(rows, cols, t, int(shapes.owner[p]))
     if better.any():
         r_idx, c_idx = np.nonzero(better)

@@ -1,15 +1,20 @@
 """LiDAR sensor models of the simulator: beam layouts, firing times and the measurement model.
 
-Spinning sensors (``hdl64``, ``vlp16``, ``vlp32``, ``os1-128``) turn clockwise seen from
+Spinning sensors (``hdl64``, ``vlp16``, ``vlp32``, ``os1-64``, ``os1-128``) turn clockwise seen from
 above, starting and ending behind the vehicle (azimuth +pi); they face +x half-way
 through the 0.1 s sweep, which is the scan's stamp (as KITTI, whose cameras fire then).
 ``livox-avia`` traces a non-repetitive rosette, the sum of two counter-rotating prisms, in
 a 70.4 x 77.2 deg forward field of view. Firing times are seconds relative to the stamp.
+
+The presets are ideal instruments. ``perturbed`` draws one real unit of a model: mounting
+height and tilt, per-beam elevation / azimuth errors (the sensor reports its nominal angles,
+so its points are slightly off), per-beam range bias, more or less range noise and dropout,
+mixed pixels at depth edges and its own intensity gain.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -44,6 +49,12 @@ class SensorModel:
     fov_deg: tuple[float, float] = (0.0, 0.0)
     points_per_sweep: int = 0
     lasers: int = 1
+    tilt_deg: tuple[float, float] = (0.0, 0.0)   # mounting roll, pitch relative to the body
+    elevation_error_deg: tuple[float, ...] = ()  # per beam: true minus nominal
+    azimuth_error_deg: tuple[float, ...] = ()
+    range_bias: tuple[float, ...] = ()           # per beam, m
+    mixed_pixel: float = 0.0    # probability that a return next to a depth edge is mixed
+    intensity_gain: float = 1.0
 
     @property
     def spinning(self) -> bool:
@@ -72,6 +83,11 @@ SENSORS: dict[str, SensorModel] = {
             dropout=0.06, columns=1800, elevations_deg=_VLP32C_ELEVATIONS,
         ),
         SensorModel(
+            "os1-64", mount_height=1.8, max_range=120.0, min_range=0.5, range_sigma=0.015,
+            dropout=0.08, columns=1024,
+            elevations_deg=tuple(np.linspace(22.5, -22.5, 64).tolist()),
+        ),
+        SensorModel(
             "os1-128", mount_height=1.8, max_range=120.0, min_range=0.5, range_sigma=0.015,
             dropout=0.08, columns=1024,
             elevations_deg=tuple(np.linspace(22.5, -22.5, 128).tolist()),
@@ -92,6 +108,39 @@ def get_sensor(name: str) -> SensorModel:
         raise ConfigError(f"unknown sensor {name!r}; known: {', '.join(SENSORS)}") from None
 
 
+def perturbed(sensor: SensorModel, rng: np.random.Generator) -> SensorModel:
+    """One unit of ``sensor`` as mounted on one vehicle (see the module docstring)."""
+    beams = len(sensor.elevations_deg) if sensor.spinning else sensor.lasers
+    return replace(
+        sensor,
+        mount_height=float(np.clip(sensor.mount_height + rng.uniform(-0.3, 0.3), 1.2, 2.3)),
+        tilt_deg=tuple(np.clip(rng.normal(0.0, 0.8, 2), -2.5, 2.5).tolist()),
+        elevation_error_deg=tuple(rng.normal(0.0, 0.06, beams).tolist()),
+        azimuth_error_deg=tuple(rng.normal(0.0, 0.12, beams).tolist()),
+        range_bias=tuple(rng.normal(0.0, 0.012, beams).tolist()),
+        range_sigma=sensor.range_sigma * float(rng.uniform(0.8, 2.0)),
+        dropout=float(min(sensor.dropout * rng.uniform(0.5, 2.5), 0.3)),
+        mixed_pixel=float(rng.uniform(0.1, 0.6)),
+        intensity_gain=float(rng.uniform(0.6, 1.4)),
+    )
+
+
+def mount_matrix(sensor: SensorModel) -> np.ndarray:
+    """T_body_sensor's rotation (roll, then pitch) as a 4x4, no translation."""
+    roll, pitch = np.deg2rad(sensor.tilt_deg)
+    cr, sr, cp, sp = np.cos(roll), np.sin(roll), np.cos(pitch), np.sin(pitch)
+    m = np.eye(4)
+    m[:3, :3] = np.array([[cp, 0, sp], [0, 1, 0], [-sp, 0, cp]]) @ np.array(
+        [[1, 0, 0], [0, cr, -sr], [0, sr, cr]])
+    return m
+
+
+def angle_error(sensor: SensorModel) -> float:
+    """Largest beam angle error (rad)."""
+    errors = np.abs(np.r_[sensor.elevation_error_deg, sensor.azimuth_error_deg, 0.0])
+    return float(np.deg2rad(errors.max()))
+
+
 @dataclass
 class RayFan:
     """One sweep's rays in the sensor frame, laid out [rows, columns].
@@ -106,6 +155,12 @@ class RayFan:
     azimuth: np.ndarray           # float64 [C] strictly decreasing, in (-pi, pi]
     elevation: np.ndarray | None  # float64 [R] decreasing, or None
     ring: np.ndarray              # uint16 [R, C]: beam (0 = lowest) or rosette laser
+    nominal: np.ndarray | None = None  # float32 [R, C, 3]: directions the sensor reports
+                                       # (None: the true ones)
+
+    @property
+    def reported(self) -> np.ndarray:
+        return self.dirs if self.nominal is None else self.nominal
 
 
 def _directions(azimuth: np.ndarray, elevation: np.ndarray) -> np.ndarray:
@@ -135,10 +190,17 @@ def _spinning_rays(sensor: SensorModel, phase: float) -> RayFan:
     frac = (np.arange(cols) + phase) / cols
     azimuth = np.pi - 2.0 * np.pi * frac
     time = (frac - 0.5) * SWEEP_PERIOD_S
-    elevation = np.sort(np.deg2rad(np.asarray(sensor.elevations_deg, dtype=np.float64)))[::-1]
+    order = np.argsort(sensor.elevations_deg)[::-1]
+    elevation = np.deg2rad(np.asarray(sensor.elevations_deg, dtype=np.float64))[order]
     dirs = _directions(azimuth[None, :], elevation[:, None])
     ring = np.arange(len(elevation) - 1, -1, -1, dtype=np.uint16)
-    return RayFan(dirs, time, azimuth, elevation, np.broadcast_to(ring[:, None], dirs.shape[:2]))
+    ring = np.broadcast_to(ring[:, None], dirs.shape[:2])
+    if not sensor.elevation_error_deg:
+        return RayFan(dirs, time, azimuth, elevation, ring)
+    d_el = np.deg2rad(np.asarray(sensor.elevation_error_deg))[order]
+    d_az = np.deg2rad(np.asarray(sensor.azimuth_error_deg))[order]
+    true = _directions(azimuth[None, :] + d_az[:, None], (elevation + d_el)[:, None])
+    return RayFan(true, time, azimuth, elevation, ring, nominal=dirs)
 
 
 # Rotation rates (Hz) of the two prisms; incommensurate, so the pattern never repeats.
@@ -169,13 +231,13 @@ def _rosette_rays(sensor: SensorModel, stamp_s: float) -> RayFan:
 
 
 def intensity(reflectivity: np.ndarray, cos_incidence: np.ndarray,
-              rng: np.random.Generator) -> np.ndarray:
+              rng: np.random.Generator, gain: float = 1.0) -> np.ndarray:
     """Return intensity in [0, 1], quantised to 0.01 like KITTI.
 
-    reflectivity * (0.55 + 0.45 cos): calibrated sensors depend on incidence less than a
-    Lambertian surface would; times log-normal speckle (sigma 0.12).
+    gain * reflectivity * (0.55 + 0.45 cos): calibrated sensors depend on incidence less than
+    a Lambertian surface would; times log-normal speckle (sigma 0.12).
     """
-    raw = reflectivity * (0.55 + 0.45 * np.abs(cos_incidence))
+    raw = gain * reflectivity * (0.55 + 0.45 * np.abs(cos_incidence))
     raw = raw * np.exp(rng.normal(0.0, 0.12, raw.shape))
     return (np.round(np.clip(raw, 0.0, 1.0) * 100.0) / 100.0).astype(np.float32)
 

@@ -15,8 +15,17 @@ Frames and time:
   frame (so the first pose is the identity, as in KITTI).
 
 Labels are raw SemanticKITTI ids, ``instance << 16 | semantic``; instance ids (from 1)
-mark cars, cyclists and people. An agent slower than 0.2 m/s at a ray's firing time is
-labelled static (car 10, bicyclist 31, person 30), else moving (252, 253, 254).
+mark road users. An agent slower than 0.2 m/s at a ray's firing time is labelled static
+(car 10, bus 13, truck 18, person 30, bicyclist 31, motorcyclist 32), else moving
+(252, 257, 258, 254, 253, 255).
+
+Measurement effects on top of the geometry: grass on terrain (returns scatter up to the grass
+height, differently every scan), porous swaying foliage (``raycast``, ``scene``), and with a
+``perturbed`` sensor its calibration errors, range bias and mixed pixels at depth edges.
+
+``pose_source="kiss-icp"`` writes the poses that KISS-ICP estimates from the simulated scans
+themselves (with the error real odometry has) as ``poses.txt``, and the true ones as
+``poses_gt.txt``.
 """
 
 from __future__ import annotations
@@ -28,26 +37,27 @@ from pathlib import Path
 import numpy as np
 
 from motionbev_core.errors import ConfigError
-from motionbev_core.io.semantickitti import write_sequence
+from motionbev_core.io.semantickitti import camera_poses, write_sequence
+from motionbev_core.sim.classes import MOVING_CLASS, MOVING_SPEED, TERRAIN
 from motionbev_core.sim.raycast import Hits, Rays, Shapes, cast, wrap_angle
-from motionbev_core.sim.scene import (
-    MOVING_CLASS,
-    MOVING_SPEED,
-    VEGETATION,
-    Scenario,
-    build_scenario,
-)
+from motionbev_core.sim.scene import Scenario, build_scenario
 from motionbev_core.sim.sensors import (
     SWEEP_PERIOD_S,
     RayFan,
     SensorModel,
+    angle_error,
     get_sensor,
     intensity,
+    mount_matrix,
+    perturbed,
     returns,
     sweep_rays,
 )
 
-SIMULATOR_VERSION = "1"
+SIMULATOR_VERSION = "2"
+POSE_SOURCES = ("gt", "kiss-icp")
+_MIXED_EDGE_M = 0.3   # depth step between neighbouring returns that makes an edge
+_CAST_REACH_M = 75.0  # shapes beyond this (plus their size) are not cast: the grid ends at 50 m
 
 # KITTI odometry seq 00 calibration, T_cam0_velo (public constant).
 KITTI_TR = np.array([
@@ -101,23 +111,29 @@ def render_sweep(scn: Scenario, sensor: SensorModel, index: int, rng: np.random.
     """
     stamp = index * SWEEP_PERIOD_S
     fan = sweep_rays(sensor, stamp, rng)
-    ref = scn.ego_pose(np.array([stamp]), sensor.mount_height)[0]
+    ref = sensor_pose(scn, sensor, np.array([stamp]))[0]
     rays = _world_rays(scn, sensor, fan, stamp, ref)
     hits = Hits.empty(fan.dirs.shape[:2])
     scn.grid.cast(rays, ref[:3, 3], hits)
-    reach = sensor.max_range + 30.0
-    static = _nearby(scn.static, ref[:3, 3], reach)
+    reach = min(sensor.max_range, _CAST_REACH_M) + 10.0
+    static = _nearby(scn.static_at(stamp), ref[:3, 3], reach)
     moving = scn.agent_shapes(stamp, SWEEP_PERIOD_S / 2, ref[:3, 3], reach)
-    tests = cast(rays, static, hits) + cast(rays, moving, hits)
+    seed = int(rng.integers(1 << 31))
+    tests = cast(rays, static, hits, seed) + cast(rays, moving, hits, seed)
     if stats is not None:
         stats["tests"] = tests
     return _measure(scn, sensor, fan, hits, index, ref, rng)
 
 
+def sensor_pose(scn: Scenario, sensor: SensorModel, t: np.ndarray) -> np.ndarray:
+    """T_world_sensor [n, 4, 4] at times ``t``: the body pose times the sensor's mounting."""
+    return scn.ego_pose(t, sensor.mount_height) @ mount_matrix(sensor)
+
+
 def _world_rays(scn: Scenario, sensor: SensorModel, fan: RayFan, stamp: float,
                 ref: np.ndarray) -> Rays:
-    """The fan in the caster frame: each column from the ego pose at its firing time."""
-    poses = scn.ego_pose(stamp + fan.time, sensor.mount_height)
+    """The fan in the caster frame: each column from the sensor pose at its firing time."""
+    poses = sensor_pose(scn, sensor, stamp + fan.time)
     rot = poses[:, :3, :3].astype(np.float32)
     dirs = sum(fan.dirs[..., j:j + 1] * rot[:, :, j] for j in range(3))
     origin = (poses[:, :3, 3] - ref[:3, 3]).astype(np.float32)
@@ -125,7 +141,8 @@ def _world_rays(scn: Scenario, sensor: SensorModel, fan: RayFan, stamp: float,
     yaw_ref = float(np.arctan2(ref[1, 0], ref[0, 0]))
     return Rays(origin, dirs, fan.time, fan.azimuth, fan.elevation, yaw_ref,
                 yaw_span=float(np.abs(wrap_angle(yaw - yaw_ref)).max()),
-                tilt=float(np.arccos(np.clip(poses[:, 2, 2], -1.0, 1.0)).max()),
+                tilt=float(np.arccos(np.clip(poses[:, 2, 2], -1.0, 1.0)).max())
+                + angle_error(sensor),
                 shift=float(np.linalg.norm(origin, axis=1).max()))
 
 
@@ -134,21 +151,31 @@ def _nearby(shapes: Shapes, origin: np.ndarray, reach: float) -> Shapes:
     center = shapes.center - origin
     size = np.hypot(shapes.size[:, 0], shapes.size[:, 1])
     keep = np.hypot(center[:, 0], center[:, 1]) - size < reach
+    porosity = None if shapes.porosity is None else shapes.porosity[keep]
     return Shapes(shapes.kind[keep], shapes.size[keep], center[keep], shapes.yaw[keep],
-                  shapes.owner[keep])
+                  shapes.owner[keep], porosity=porosity)
 
 
 def _measure(scn: Scenario, sensor: SensorModel, fan: RayFan, hits: Hits, index: int,
              ref: np.ndarray, rng: np.random.Generator) -> SimFrame:
     """Turn the depth buffer into points: labels, intensity, noise, dropouts."""
+    if sensor.mixed_pixel > 0:
+        _mix_edges(hits, sensor.mixed_pixel, rng)
     hit = hits.owner >= 0
     rows, cols = np.nonzero(hit)
     owner = hits.owner[rows, cols]
     rng_m = hits.depth[rows, cols].astype(np.float64)
     semantic = scn.semantic[owner]
+    cos = hits.cos[rows, cols]
     rng_m += rng.normal(0.0, sensor.range_sigma, len(rng_m))
-    rng_m += np.where(semantic == VEGETATION, rng.uniform(0.0, 0.3, len(rng_m)), 0.0)
-    value = intensity(scn.reflectivity[owner], hits.cos[rows, cols], rng)
+    if sensor.range_bias:
+        rng_m += np.asarray(sensor.range_bias)[fan.ring[rows, cols]]
+    if scn.grass > 0:
+        # Grass blades stop a ray up to the grass height above the soil: far along a grazing ray.
+        terrain = semantic == TERRAIN
+        lift = rng.random(int(terrain.sum())) * scn.grass
+        rng_m[terrain] -= np.minimum(lift / np.maximum(cos[terrain], 0.05), 0.3 * rng_m[terrain])
+    value = intensity(scn.reflectivity[owner], cos, rng, sensor.intensity_gain)
     keep = returns(sensor, rng_m, value, rng)
     rows, cols, owner, rng_m, value = rows[keep], cols[keep], owner[keep], rng_m[keep], value[keep]
     semantic = semantic[keep]
@@ -163,7 +190,7 @@ def _measure(scn: Scenario, sensor: SensorModel, fan: RayFan, hits: Hits, index:
         semantic = np.where(moving, _MOVING_LUT[semantic], semantic)
     labels = (scn.instance[owner] << 16) | semantic
 
-    xyz = fan.dirs[rows, cols] * rng_m[:, None].astype(np.float32)
+    xyz = fan.reported[rows, cols] * rng_m[:, None].astype(np.float32)
     points = np.concatenate([xyz, value[:, None]], axis=1).astype(np.float32)
     order = np.argsort(fan.time[cols], kind="stable") if fan.elevation is None else slice(None)
     return SimFrame(points[order], labels.astype(np.uint32)[order], ref,
@@ -171,16 +198,38 @@ def _measure(scn: Scenario, sensor: SensorModel, fan: RayFan, hits: Hits, index:
                     fan.time[cols].astype(np.float32)[order])
 
 
+def _mix_edges(hits: Hits, p: float, rng: np.random.Generator) -> None:
+    """Mixed pixels: a return next to a depth edge in its row (the beam spot straddles both
+    surfaces) is, with probability ``p``, moved to a range between the two; it keeps the owner
+    of the surface it ends up nearer to."""
+    depth = hits.depth
+    for shift in (1, -1):
+        nb = np.roll(depth, shift, axis=1)
+        nb_owner = np.roll(hits.owner, shift, axis=1)
+        with np.errstate(invalid="ignore"):
+            edge = np.isfinite(depth) & np.isfinite(nb) & (np.abs(nb - depth) > _MIXED_EDGE_M)
+        r, c = np.nonzero(edge & (rng.random(depth.shape) < p / 2))
+        u = rng.random(len(r)).astype(np.float32)
+        own, other = depth[r, c], nb[r, c]
+        hits.owner[r, c] = np.where(u > 0.5, nb_owner[r, c], hits.owner[r, c])
+        depth[r, c] = own + u * (other - own)
+
+
 def simulate_sequence(frames: int, sensor: str = "hdl64", seed: int = 0,
-                      scenario: str | None = None) -> Iterator[SimFrame]:
+                      scenario: str | None = None,
+                      perturb: bool = True) -> Iterator[SimFrame]:
     """Yield ``frames`` simulated sweeps of one scenario (same seed -> identical output).
 
     The scene and agents depend on ``seed``, ``scenario`` and the duration
     (``frames`` * 0.1 s), not on the sensor, so every sensor sees the same world.
+    ``perturb`` draws the sensor unit (mounting, calibration errors) from ``seed``; without
+    it the ideal preset is used.
     """
     if frames < 1:
         raise ConfigError(f"frames must be >= 1, got {frames}")
     model = get_sensor(sensor)
+    if perturb:
+        model = perturbed(model, np.random.default_rng([seed, 2]))
     scn = build_scenario(frames * SWEEP_PERIOD_S, seed, scenario)
     world_from_first = None
     for k in range(frames):
@@ -191,24 +240,46 @@ def simulate_sequence(frames: int, sensor: str = "hdl64", seed: int = 0,
         yield frame
 
 
+def kiss_icp_poses(frames: list[SimFrame], deskew: bool = False) -> np.ndarray:
+    """KISS-ICP (default settings, as the node runs it) poses [n, 4, 4] of the scans, world
+    = the first scan's frame; with ``deskew`` it gets the per-point firing times."""
+    from motionbev_core.poses.kiss_icp import KissIcpOdometry
+
+    odom = KissIcpOdometry(deskew=deskew, max_threads=1)
+    return np.array([odom.register(f.points[:, :3], f.time if deskew else None)
+                     for f in frames])
+
+
 def write_simulated_sequence(out_dir: Path | str, seq_name: str, frames: int,
                              sensor: str = "hdl64", seed: int = 0, scenario: str | None = None,
-                             progress: Callable[[int], None] | None = None) -> Path:
+                             progress: Callable[[int], None] | None = None,
+                             pose_source: str = "gt", perturb: bool = True) -> Path:
     """Write a simulated sequence to ``out_dir/seq_name`` in the SemanticKITTI layout
     (velodyne/, labels/, poses.txt in the camera frame, calib.txt with KITTI's seq-00
-    ``Tr``, times.txt). ``progress`` is called with 1 after each frame written."""
-    def rows() -> Iterator[tuple[np.ndarray, np.ndarray, np.ndarray]]:
-        for frame in simulate_sequence(frames, sensor, seed, scenario):
-            yield frame.points, frame.labels, frame.pose
-            if progress is not None:
-                progress(1)
-
+    ``Tr``, times.txt; with ``pose_source="kiss-icp"`` also poses_gt.txt). ``progress`` is
+    called with 1 after each frame simulated."""
+    if pose_source not in POSE_SOURCES:
+        raise ConfigError(f"unknown pose source {pose_source!r}; known: {', '.join(POSE_SOURCES)}")
+    sim = []
+    for frame in simulate_sequence(frames, sensor, seed, scenario, perturb):
+        sim.append(frame)
+        if progress is not None:
+            progress(1)
+    truth = np.array([f.pose for f in sim])
+    poses = truth if pose_source == "gt" else kiss_icp_poses(sim)
     times = [stamp_ns(k) * 1e-9 for k in range(frames)]
-    return write_sequence(Path(out_dir) / seq_name, rows(), times, KITTI_TR)
+    folder = write_sequence(Path(out_dir) / seq_name,
+                            ((f.points, f.labels, p) for f, p in zip(sim, poses, strict=True)),
+                            times, KITTI_TR)
+    if pose_source != "gt":
+        cam = camera_poses(truth, KITTI_TR)
+        np.savetxt(folder / "poses_gt.txt", cam[:, :3, :].reshape(len(cam), 12), fmt="%.9e")
+    return folder
 
 
 def simulate(out: Path, sequences: int = 3, frames: int = 200, sensor: str = "hdl64",
-             seed: int = 0, progress: Callable[[int], None] | None = None) -> list[Path]:
+             seed: int = 0, progress: Callable[[int], None] | None = None,
+             pose_source: str = "gt") -> list[Path]:
     """Write ``sequences`` simulated sequences to ``out/sequences/00``, ``01``, ...
 
     Sequence i uses seed ``sequence_seed(seed, i)`` and a scenario drawn from it.
@@ -218,5 +289,6 @@ def simulate(out: Path, sequences: int = 3, frames: int = 200, sensor: str = "hd
         raise ConfigError(f"sequences must be >= 1, got {sequences}")
     get_sensor(sensor)
     return [write_simulated_sequence(Path(out) / "sequences", f"{i:02d}", frames, sensor,
-                                     sequence_seed(seed, i), progress=progress)
+                                     sequence_seed(seed, i), progress=progress,
+                                     pose_source=pose_source)
             for i in range(sequences)]

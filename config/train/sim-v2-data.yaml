@@ -1,0 +1,29 @@
+# Simulated data of the bundled models (simulator version 2). Make it from the repo root with
+#   python -m motionbev_core.training.simdata config/train/sim-v2-data.yaml out/sim2 [--shard 0/2]
+# (run the shards as parallel processes; finished sequences are skipped on a rerun).
+# Families and sensors are split so that selection and test see none of the training ones:
+#   train: cruise, stop_and_go, highway on hdl64, vlp16, vlp32, os1-128
+#   val (model selection): the turn family
+#   test (held out, reported only): standstill family, turn family (other seeds), and the
+#   os1-64 sensor, never trained on, on every family.
+# Poses: KISS-ICP run on the simulated scans (poses.txt); the true ones are in poses_gt.txt.
+pose_source: kiss-icp
+splits:
+  train:
+    seed: 1000
+    sequences: 30
+    frames: 50
+    families: {cruise: 0.4, stop_and_go: 0.35, highway: 0.25}
+    sensors: {hdl64: 0.3, vlp16: 0.15, vlp32: 0.25, os1-128: 0.3}
+  val:
+    seed: 2000
+    sequences: 4
+    frames: 40
+    families: {turn: 1.0}
+    sensors: {hdl64: 0.34, vlp32: 0.33, os1-128: 0.33}
+  test:
+    seed: 3000
+    sequences: 8
+    frames: 40
+    families: {standstill: 0.3, turn: 0.3, cruise: 0.15, stop_and_go: 0.1, highway: 0.15}
+    sensors: {hdl64: 0.25, vlp32: 0.25, os1-128: 0.2, os1-64: 0.3}
