@@ -196,6 +196,27 @@ def test_dataset_keeps_motion_and_labels_with_their_augmented_points():
     assert 0 < len(rows) < m              # some augmented points leave the grid
 
 
+def test_intensity_augmentation_scales_or_blanks_the_intensity_feature():
+    rng = np.random.default_rng(4)
+    m = 2000
+    points = np.column_stack([rng.uniform(-30, 30, (m, 2)), rng.uniform(-2, 1, m),
+                              rng.uniform(0.0, 0.9, m)]).astype(np.float32)
+    frame = FrameRef("00", "000000", data=FrameData(points, np.full(m, 40, np.uint32),
+                                                    np.zeros((m, 8), np.float32)))
+    runtime = load_train_config_default().runtime_config()
+    rigid_off = {"rotate": False, "flip_x": False, "flip_y": False,
+                 "translate_std_m": (0.0, 0.0, 0.0)}
+    half = MosDataset([frame], runtime, AugmentConfig(**rigid_off, intensity_gain=(0.5, 0.5)))[0]
+    rows = np.flatnonzero(half.keep)
+    np.testing.assert_allclose(half.features[:, 8], 0.5 * points[rows, 3], rtol=1e-6)
+    loud = MosDataset([frame], runtime, AugmentConfig(**rigid_off, intensity_gain=(4.0, 4.0)))[0]
+    assert loud.features[:, 8].max() == 1.0   # clipped to the trained range
+    blank = MosDataset([frame], runtime, AugmentConfig(**rigid_off, intensity_zero=1.0))[0]
+    assert not blank.features[:, 8].any()
+    plain = MosDataset([frame], runtime, AugmentConfig(**rigid_off))[0]
+    np.testing.assert_array_equal(plain.features[:, 8], points[rows, 3])
+
+
 # ---------------------------------------------------------------- data and cache
 
 
@@ -319,6 +340,15 @@ def test_training_learns_resumes_and_exports_a_loadable_model(street_seq, tmp_pa
     cfg_path.write_text(yaml.safe_dump(changed))
     with pytest.raises(ConfigError, match="different arch"):
         train(cfg_path, resume=True, progress=False)
+
+
+def test_frames_per_epoch_trains_on_a_subset_each_epoch(street_seq, tmp_path):
+    cfg = tiny_config([street_seq], [], epochs=2)
+    cfg["data"]["frames_per_epoch"] = 3
+    cfg_path = tmp_path / "train.yaml"
+    cfg_path.write_text(yaml.safe_dump(cfg))
+    summary = train(cfg_path, progress=False)
+    assert summary.iterations == 6 and summary.epochs == 2
 
 
 def test_resume_without_a_checkpoint_fails(street_seq, tmp_path):

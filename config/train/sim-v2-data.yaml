@@ -11,19 +11,19 @@ pose_source: kiss-icp
 splits:
   train:
     seed: 1000
-    sequences: 30
+    sequences: 16
     frames: 50
     families: {cruise: 0.4, stop_and_go: 0.35, highway: 0.25}
-    sensors: {hdl64: 0.3, vlp16: 0.15, vlp32: 0.25, os1-128: 0.3}
+    sensors: {hdl64: 0.4, vlp16: 0.15, vlp32: 0.2, os1-128: 0.25}
   val:
     seed: 2000
-    sequences: 4
+    sequences: 3
     frames: 40
     families: {turn: 1.0}
     sensors: {hdl64: 0.34, vlp32: 0.33, os1-128: 0.33}
   test:
     seed: 3000
-    sequences: 8
+    sequences: 6
     frames: 40
     families: {standstill: 0.3, turn: 0.3, cruise: 0.15, stop_and_go: 0.1, highway: 0.15}
-    sensors: {hdl64: 0.25, vlp32: 0.25, os1-128: 0.2, os1-64: 0.3}
+    sensors: {hdl64: 0.3, vlp32: 0.2, os1-128: 0.15, os1-64: 0.35}

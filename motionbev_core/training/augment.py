@@ -1,4 +1,4 @@
-"""Scan augmentation: rotation about z, flips, translation, scale, applied to xyz only.
+"""Scan augmentation: rotation about z, flips, translation, scale (xyz), and intensity gain.
 
 Rows are never reordered or dropped, so a point's label and motion channels (computed on the
 original sequence) stay in its row. The grid projection runs after this.
@@ -46,3 +46,15 @@ def sample_augment(cfg: AugmentConfig, rng: np.random.Generator) -> RigidAugment
     shift = tuple(float(v) for v in rng.normal(0.0, 1.0, 3) * np.asarray(cfg.translate_std_m))
     scale = float(rng.uniform(*cfg.scale_range)) if cfg.scale_range is not None else 1.0
     return RigidAugment(theta, flip_x, flip_y, shift, scale)
+
+
+def sample_intensity(cfg: AugmentConfig, rng: np.random.Generator) -> float | None:
+    """Draw an intensity gain (0 blanks the intensity); None leaves it as it is."""
+    if not cfg.enabled:
+        return None
+    if cfg.intensity_zero > 0 and rng.random() < cfg.intensity_zero:
+        return 0.0
+    if cfg.intensity_gain is None:
+        return None
+    lo, hi = np.log(cfg.intensity_gain)
+    return float(np.exp(rng.uniform(lo, hi)))

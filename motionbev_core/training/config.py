@@ -22,13 +22,18 @@ class _Strict(BaseModel):
 
 
 class DataConfig(_Strict):
-    """Labelled SemanticKITTI-layout sequence folders; ``cache_dir`` keeps computed features."""
+    """Labelled SemanticKITTI-layout sequence folders; ``cache_dir`` keeps computed features.
+
+    ``frames_per_epoch``: each epoch trains on that many training scans drawn at random (all
+    of them when unset), so that checkpoints and validation come often on a large set.
+    """
 
     root: Path | None = None
     train: list[Path] = Field(min_length=1)
     val: list[Path] = []
     cache_dir: Path | None = None
     num_workers: int = Field(0, ge=0)
+    frames_per_epoch: int | None = Field(None, ge=1)
 
     def resolve(self, base: Path) -> DataConfig:
         """Absolute paths: ``root`` and ``cache_dir`` from ``base``, sequences from ``root``."""
@@ -65,11 +70,18 @@ class AugmentConfig(_Strict):
     flip_y: bool = True
     translate_std_m: tuple[float, float, float] = (0.2, 0.2, 0.0)
     scale_range: tuple[float, float] | None = None
+    # Intensity: times a log-uniform gain in this range (then clipped to [0, 1]), and all zero
+    # with probability intensity_zero, so one model copes with every sensor's intensity scale.
+    intensity_gain: tuple[float, float] | None = None
+    intensity_zero: float = Field(0.0, ge=0, le=1)
 
     @model_validator(mode="after")
     def _check(self) -> AugmentConfig:
         if min(self.translate_std_m) < 0:
             raise ValueError("augment.translate_std_m must be >= 0")
+        if self.intensity_gain is not None and not 0 < self.intensity_gain[0] <= \
+                self.intensity_gain[1]:
+            raise ValueError("augment.intensity_gain must be (low, high) with 0 < low <= high")
         if self.scale_range is not None and not 0 < self.scale_range[0] <= self.scale_range[1]:
             raise ValueError("augment.scale_range must be (low, high) with 0 < low <= high")
         return self

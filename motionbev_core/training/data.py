@@ -28,7 +28,7 @@ from motionbev_core.errors import DatasetError
 from motionbev_core.grid import PolarGrid
 from motionbev_core.io.semantickitti import KittiSequence, mos_classes
 from motionbev_core.motion import MotionWindow, is_time_jump
-from motionbev_core.training.augment import sample_augment
+from motionbev_core.training.augment import sample_augment, sample_intensity
 from motionbev_core.training.config import AugmentConfig
 from motionbev_core.training.targets import NUM_CLASSES, voxel_targets
 
@@ -248,11 +248,14 @@ class MosDataset(torch.utils.data.Dataset):
 
     def __getitem__(self, i: int) -> Sample:
         data = self.frames[i].load()
-        xyz = data.points[:, :3]
+        xyz, value = data.points[:, :3], data.points[:, 3]
         if self.augment is not None:
             rng = np.random.default_rng([self.seed, self.epoch, i])
             xyz = sample_augment(self.augment, rng).apply(xyz)
-        proj = self.grid.project(xyz, data.points[:, 3])
+            gain = sample_intensity(self.augment, rng)
+            if gain is not None:
+                value = np.clip(value * np.float32(gain), 0.0, 1.0)
+        proj = self.grid.project(xyz, value)
         keep = proj.in_grid
         targets = voxel_targets(proj.voxel_key[keep], mos_classes(data.labels[keep]))
         return Sample(proj.features[keep], data.motion[keep], proj.index[keep],

@@ -238,8 +238,10 @@ class _Run:
         model.train()
         for epoch in range(state.epoch, cfg.epochs):
             start = time.perf_counter()
-            sampler.set_epoch(epoch)
             dataset.set_epoch(epoch)
+            if cfg.data.frames_per_epoch is not None:
+                loader, sampler = self._epoch_subset(dataset, epoch)
+            sampler.set_epoch(epoch)
             task = bar.add_task(f"epoch {epoch + 1}/{cfg.epochs}", total=len(loader), info="")
             epoch_sum, window = np.zeros(4), np.zeros(4)   # loss, ce, lovasz, count
             for batch in loader:
@@ -266,6 +268,15 @@ class _Run:
             state.epoch = epoch + 1
             state.elapsed_s += time.perf_counter() - start
             self._end_epoch(net, opt, state, ctx.sum(epoch_sum), val_iou, lr)
+
+    def _epoch_subset(self, dataset: MosDataset, epoch: int) -> tuple[DataLoader, object]:
+        """A loader over ``frames_per_epoch`` scans drawn for ``epoch`` (same on every rank)."""
+        cfg, ctx = self.cfg, self.ctx
+        pick = np.random.default_rng([cfg.seed, 99, epoch]).permutation(len(dataset))
+        subset = Subset(dataset, pick[:cfg.data.frames_per_epoch].tolist())
+        sampler = DistributedSampler(subset, num_replicas=ctx.world_size, rank=ctx.rank,
+                                     shuffle=True, seed=cfg.seed, drop_last=False)
+        return _loader(subset, cfg, sampler), sampler
 
     def _log(self, kind: str, epoch: int, state: TrainState, sums: np.ndarray, lr: float,
              val_iou: float | None, start: float) -> None:

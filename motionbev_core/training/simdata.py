@@ -1,7 +1,7 @@
 """Simulated training / validation / test data from a plan (YAML), with a manifest.
 
-Each split draws ``sequences`` sequences; sequence i uses seed ``sequence_seed(seed, i)``, from
-which its scenario family and sensor are drawn with the split's weights. Sequences are written
+Each split has ``sequences`` sequences; sequence i uses seed ``sequence_seed(seed, i)``; scenario
+families and sensors are allotted in proportion to the split's weights. Sequences are written
 into ``<out>/<split>/sequences/NN`` via a temporary folder, so an interrupted run leaves no
 half-written sequence and a rerun skips finished ones. ``<out>/<split>/manifest.json`` lists
 every sequence's family, sensor, seed and style.
@@ -28,25 +28,29 @@ from motionbev_core.sim.sensors import SENSORS, SWEEP_PERIOD_S
 from motionbev_core.sim.sequence import POSE_SOURCES, sequence_seed, write_simulated_sequence
 
 
-def _pick(weights: dict[str, float], rng: np.random.Generator) -> str:
+def _allot(weights: dict[str, float], n: int, rng: np.random.Generator) -> list[str]:
+    """``n`` names in proportion to ``weights`` (largest remainders), in a shuffled order."""
     names = list(weights)
-    p = np.array([weights[n] for n in names], dtype=np.float64)
-    return str(rng.choice(names, p=p / p.sum()))
+    share = np.array([weights[k] for k in names], dtype=np.float64)
+    share = n * share / share.sum()
+    count = np.floor(share).astype(int)
+    count[np.argsort(count - share)[: n - count.sum()]] += 1
+    out = [name for name, c in zip(names, count, strict=True) for _ in range(c)]
+    return [out[i] for i in rng.permutation(n)]
 
 
 def plan_split(spec: dict[str, Any]) -> list[dict[str, Any]]:
-    """The sequences of one split: name, seed, family, sensor, frames."""
+    """The sequences of one split: name, seed, family, sensor, frames. Families and sensors
+    are allotted in proportion to the split's weights, independently of each other."""
     for key, known in (("families", SCENARIOS), ("sensors", tuple(SENSORS))):
         bad = sorted(set(spec[key]) - set(known))
         if bad:
             raise ConfigError(f"unknown {key} {bad}; known: {', '.join(known)}")
-    out = []
-    for i in range(int(spec["sequences"])):
-        seed = sequence_seed(int(spec["seed"]), i)
-        rng = np.random.default_rng([seed, 7])
-        out.append({"name": f"{i:02d}", "seed": seed, "family": _pick(spec["families"], rng),
-                    "sensor": _pick(spec["sensors"], rng), "frames": int(spec["frames"])})
-    return out
+    n, seed = int(spec["sequences"]), int(spec["seed"])
+    families = _allot(spec["families"], n, np.random.default_rng([seed, 7]))
+    sensors = _allot(spec["sensors"], n, np.random.default_rng([seed, 8]))
+    return [{"name": f"{i:02d}", "seed": sequence_seed(seed, i), "family": families[i],
+             "sensor": sensors[i], "frames": int(spec["frames"])} for i in range(n)]
 
 
 def write_split(out: Path, split: str, spec: dict[str, Any], pose_source: str,
