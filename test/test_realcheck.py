@@ -63,3 +63,33 @@ def test_cli_runs_the_single_labelled_frame(tmp_path: Path):
     assert next(r for r in rows if r["model"] == "baseline (delayed)")["moving/frame"] == 0
     assert (tmp_path / "table.md").read_text().count("\n") == len(rows) + 2
     assert all(Path(r["picture"]).is_file() for r in rows)
+
+
+def test_kitti_tool_takes_kiss_icp_poses():
+    """``motionbev kitti --poses kiss-icp``: the Segmenter sees KISS-ICP poses, not poses.txt
+    (on KITTI 00 frames 0-9 the scans move ~0.7-0.8 m a frame by ICP, poses.txt says 0.86)."""
+    from motionbev_core.io.semantickitti import KittiSequence
+    from motionbev_core.tools.run import segment_sequence
+
+    seq_dir = default_data_root() / "semantickitti-seq00-frames000-009" / "sequences" / "00"
+    if not seq_dir.is_dir():
+        pytest.skip("shared/data is absent")
+
+    class Recorder:
+        poses: list[np.ndarray] = []
+
+        def push(self, scan):
+            self.poses.append(scan.pose)
+            return []
+
+        def flush(self):
+            return []
+
+    seq = KittiSequence(seq_dir)
+    rec = Recorder()
+    segment_sequence(seq, rec, kiss_icp=True)
+    steps = np.linalg.norm(np.diff([p[:3, 3] for p in rec.poses], axis=0), axis=1)
+    given = np.linalg.norm(np.diff(seq.poses[:, :3, 3], axis=0), axis=1)
+    assert np.allclose(rec.poses[0], np.eye(4)) and len(rec.poses) == 10
+    assert np.all((steps > 0.55) & (steps < 0.9)) and np.all(np.abs(given - 0.86) < 0.03)
+    assert np.abs(steps - given).max() > 0.03

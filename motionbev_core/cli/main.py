@@ -6,7 +6,7 @@ import sys
 import time
 from collections.abc import Callable
 from pathlib import Path
-from typing import TYPE_CHECKING, Annotated
+from typing import TYPE_CHECKING, Annotated, Literal
 
 import typer
 
@@ -108,8 +108,13 @@ def evaluate(gt: Annotated[list[Path], typer.Option(help="sequence folder with l
     console.print(rows_table(f"{names} vs {pred}: {report.n_frames} frames", report.to_rows()))
 
 
+Poses = Annotated[Literal["given", "kiss-icp"], typer.Option(
+    help="given: the sequence's poses.txt; kiss-icp: KISS-ICP on the scans (as the node's "
+         "pose_source kiss_icp)")]
+
+
 def _segment_kitti(seq_dir: Path, out: Path, build: Callable[[], Segmenter], title: str,
-                   force: bool) -> None:
+                   force: bool, poses: str = "given") -> None:
     """Shared body of ``kitti`` and ``baseline``: segment, write predictions, print IoU."""
     from motionbev_core.evaluate import MosConfusion
     from motionbev_core.io.semantickitti import KittiSequence, prediction_folder
@@ -121,7 +126,8 @@ def _segment_kitti(seq_dir: Path, out: Path, build: Callable[[], Segmenter], tit
             seg = build()
             confusion = MosConfusion() if seq.has_labels else None
             with progress(f"segmenting {seq.name}") as on_progress:
-                stage_ms = segment_sequence(seq, seg, pred_root, confusion, on_progress)
+                stage_ms = segment_sequence(seq, seg, pred_root, confusion, on_progress,
+                                            kiss_icp=poses == "kiss-icp")
     console.print(stage_table(f"{seg.model_name} ({seg.cfg.motion.mode}) ms per frame{title}",
                               stage_ms))
     console.print(f"predictions: {out}/sequences/{seq.name}/predictions")
@@ -133,25 +139,25 @@ def _segment_kitti(seq_dir: Path, out: Path, build: Callable[[], Segmenter], tit
 def kitti(seq_dir: Path,
           out: Annotated[Path, typer.Option(help="predictions root (benchmark layout)")],
           model: ModelOpt = None, mode: Mode = None, preset: Preset = None,
-          config: ConfigOpt = None, force: PredForce = False) -> None:
+          config: ConfigOpt = None, force: PredForce = False, poses: Poses = "given") -> None:
     """Segment a SemanticKITTI sequence; write .label predictions; print IoU if labels exist."""
     from motionbev_core.segmenter import Segmenter
 
     _segment_kitti(seq_dir, out, lambda: Segmenter(runtime_config(preset, mode, config, model)),
-                   "", force)
+                   "", force, poses)
 
 
 @app.command()
 def baseline(seq_dir: Path,
              out: Annotated[Path, typer.Option(help="predictions root (benchmark layout)")],
              mode: Mode = None, preset: Preset = None, config: ConfigOpt = None,
-             force: PredForce = False) -> None:
+             force: PredForce = False, poses: Poses = "given") -> None:
     """The geometric baseline (motion thresholds + connected components, no network)."""
     from motionbev_core.baseline import baseline_segmenter
 
     _segment_kitti(seq_dir, out, lambda: baseline_segmenter(runtime_config(
         preset, mode, config).with_overrides(grid={"mask_out_of_grid": True})), " (no network)",
-        force)
+        force, poses)
 
 
 @app.command()
