@@ -93,6 +93,8 @@ def field_specs(msg: Any) -> list[FieldSpec]:
             )
         if spec.count < 1:
             raise CloudFormatError(f"field '{spec.name}' has count {spec.count} (expected >= 1)")
+        if spec.offset < 0:
+            raise CloudFormatError(f"field '{spec.name}' has offset {spec.offset} (expected >= 0)")
         seen.add(spec.name)
         specs.append(spec)
     return specs
@@ -182,8 +184,9 @@ def to_scan(msg: Any, stamp_ns: int | None = None) -> Scan:
 def xyz_of(records: np.ndarray) -> np.ndarray:
     """Contiguous float32 [N, 3] copy of the records' x, y, z (any float type, any byte order)."""
     xyz = np.empty((len(records), 3), dtype=np.float32)
-    for i, axis in enumerate("xyz"):
-        xyz[:, i] = records[axis]
+    with np.errstate(over="ignore"):  # a float64 beyond float32 becomes Inf: an invalid point
+        for i, axis in enumerate("xyz"):
+            xyz[:, i] = records[axis]
     return xyz
 
 
