@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import subprocess
+import sys
 from pathlib import Path
 
 import pytest
@@ -11,6 +13,7 @@ from typer.testing import CliRunner
 
 from motionbev_core.cli.main import app
 from motionbev_core.errors import BagError
+from motionbev_core.io.bag_reader import BagReader
 from motionbev_core.io.bag_writer import BagWriter, check_output_path, looks_like_rosbag2
 
 
@@ -72,3 +75,40 @@ def test_unwritable_output_folder_is_one_line(tmp_path, command):
     assert result.exit_code == 2, result.output
     lines = result.stderr.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith(f"error: cannot write to {UNWRITABLE}: "), lines
+
+
+KILLED_WRITER = """
+import sys
+from pathlib import Path
+from motionbev_core.io.bag_messages import TopicSpec, jazzy_typestore
+from motionbev_core.io.bag_writer import BagWriter
+store = jazzy_typestore()
+spec = TopicSpec.from_typestore("/chatter", "std_msgs/msg/String", store)
+data = store.serialize_cdr(store.types["std_msgs/msg/String"](data="x" * 100_000),
+                           "std_msgs/msg/String")
+with BagWriter(Path(sys.argv[1]), "mcap") as writer:
+    conn = writer.connection(spec)
+    for i in range(10**6):
+        writer.write(conn, 1000 + i, data)
+        if i == 40:  # a few 1 MiB chunks are on disk
+            print("written", flush=True)
+            sys.stdin.readline()  # wait to be killed
+"""
+
+
+def test_sigkilled_recording_is_recoverable(tmp_path):
+    """A SIGKILL leaves only the hidden partial MCAP; `convert recover` saves its messages."""
+    out = tmp_path / "rec"
+    proc = subprocess.Popen([sys.executable, "-c", KILLED_WRITER, str(out)],
+                            stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
+    assert proc.stdout.readline().strip() == "written"
+    proc.kill()
+    proc.wait(timeout=30)
+    (partial,) = tmp_path.glob(".rec.tmp-*/rec/*.mcap")
+    assert not out.exists()
+    saved = tmp_path / "saved"
+    result = CliRunner().invoke(app, ["convert", "recover", str(partial), str(saved)])
+    assert result.exit_code == 0, result.output
+    with BagReader(saved) as reader:
+        stamps = [m.timestamp for m in reader.messages()]
+    assert len(stamps) >= 20 and stamps == list(range(1000, 1000 + len(stamps)))

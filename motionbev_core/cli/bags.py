@@ -38,6 +38,7 @@ def register(app: typer.Typer) -> None:
     convert_app = typer.Typer(no_args_is_help=True, help="Convert recordings to rosbag2.")
     convert_app.command("kitti")(convert_kitti)
     convert_app.command("bag")(convert_bag)
+    convert_app.command("recover")(convert_recover)
     app.add_typer(convert_app, name="convert")
 
 
@@ -93,6 +94,17 @@ def convert_bag(
 ) -> None:
     """Any readable bag -> rosbag2 (ROS 1 messages converted to ROS 2 CDR)."""
     _convert("convert_bag", in_bag, out_bag, storage, force)
+
+
+def convert_recover(
+    partial: Annotated[Path, typer.Argument(help="an MCAP file that was never closed, e.g. "
+                                            ".OUT.tmp-*/OUT/OUT.mcap after a killed record")],
+    out_bag: Annotated[Path, typer.Argument(help="output rosbag2 folder")],
+    storage: Storage = "mcap",
+    force: Force = False,
+) -> None:
+    """Save the complete messages of an unclosed MCAP file (a writer killed by SIGKILL)."""
+    _convert("recover_mcap", partial, out_bag, storage, force)
 
 
 def _convert(converter: str, src: Path, out_bag: Path, storage: str, force: bool) -> None:

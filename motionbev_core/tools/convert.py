@@ -5,6 +5,10 @@ SemanticKITTI sequence folder.
 kind takes the same path. (rosbags' own ``rosbags-convert`` handles ROS 1 ``.bag`` files but
 refuses ROS1-profile MCAP, which is why it is not wrapped.)
 
+``recover_mcap`` saves what a killed writer (``motionbev record`` after SIGKILL, say) left in
+its hidden ``.OUT.tmp-*/OUT/OUT.mcap``: every complete chunk, read in file order; the
+incomplete tail is dropped.
+
 ``kitti_to_bag`` writes ``/points`` (sensor_msgs/PointCloud2, frame ``velodyne``, fields x y z
 intensity float32) and ``/odom`` (nav_msgs/Odometry, frame ``odom``, child ``velodyne``, the
 LiDAR pose relative to the first scan from poses.txt + calib.txt). KITTI's times.txt counts
@@ -20,7 +24,14 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
+from mcap.exceptions import McapError
+from mcap.records import Channel, Message, Schema
+from mcap.stream_reader import StreamReader
+from rosbags.interfaces import Connection
+from rosbags.typesys.store import Typestore
+from zstandard import ZstdError
 
+from motionbev_core.errors import BagError
 from motionbev_core.io.bag_messages import (
     ODOMETRY,
     POINTCLOUD2,
@@ -89,6 +100,57 @@ def convert_bag(src: Path | str, dst: Path | str, storage: str = "mcap",
                     progress(summary.total, total)
         summary.warning = uncopyable_warning(reader)
     return summary
+
+
+def recover_mcap(src: Path | str, dst: Path | str, storage: str = "mcap",
+                 overwrite: bool = False, progress: Progress | None = None) -> ConvertSummary:
+    """Copy the complete messages of a ROS 2 MCAP file that was never closed into ``dst``.
+
+    The file is read as a stream (no summary or footer needed) until its first incomplete or
+    damaged record. ``progress(done, 0)`` is called per message (the total is unknown).
+    """
+    src, dst = Path(src), Path(dst)
+    check_output_path(dst, overwrite, inputs=[src])
+    summary = ConvertSummary(src, dst, "mcap (recovered)")
+    store = jazzy_typestore()
+    schemas: dict[int, Schema] = {}
+    conns: dict[int, Connection] = {}
+    channel_topics: dict[int, str] = {}
+    try:
+        stream = src.open("rb")
+    except OSError as exc:
+        raise BagError(f"{src}: cannot open: {exc}") from exc
+    with stream, BagWriter(dst, storage, overwrite,
+                           custom_data={"motionbev.recovered_from": src.name}) as writer:
+        try:
+            for record in StreamReader(stream).records:
+                if isinstance(record, Schema):
+                    schemas[record.id] = record
+                elif isinstance(record, Channel):
+                    conns[record.id] = writer.connection(_recovered_spec(record, schemas, store))
+                    channel_topics[record.id] = record.topic
+                elif isinstance(record, Message) and record.channel_id in conns:
+                    writer.write(conns[record.channel_id], record.log_time, record.data)
+                    summary.messages[channel_topics[record.channel_id]] += 1
+                    if progress is not None:
+                        progress(summary.total, 0)
+        except (McapError, EOFError, ZstdError, RuntimeError, ValueError) as exc:
+            summary.warning = ("the file ends in an incomplete or damaged record "
+                               f"({str(exc) or type(exc).__name__}); everything before it was "
+                               "recovered")
+        if not conns:
+            raise BagError(f"{src}: no complete MCAP channel record: nothing to recover")
+    return summary
+
+
+def _recovered_spec(channel: Channel, schemas: dict[int, Schema], store: Typestore) -> TopicSpec:
+    schema = schemas.get(channel.schema_id)
+    if channel.message_encoding != "cdr" or schema is None:
+        raise BagError(f"channel {channel.topic} is not ROS 2 CDR with a schema; only ROS 2 MCAP "
+                       "files can be recovered")
+    if schema.name in store.fielddefs:
+        return TopicSpec.from_typestore(channel.topic, schema.name, store)
+    return TopicSpec(channel.topic, schema.name, schema.data.decode(), "")
 
 
 def kitti_to_bag(seq_dir: Path | str, dst: Path | str, storage: str = "mcap",
