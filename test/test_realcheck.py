@@ -38,6 +38,7 @@ def test_baseline_finds_the_moving_box_and_draws_the_last_labelled_scan(street_r
     assert res.picture == tmp_path / "street--baseline.png" and res.picture.stat().st_size > 0
     row = res.row()
     assert row["frames"] == 12 and row["IoU %"] == round(100 * res.iou, 2)
+    assert row["window fills"] == "yes"
 
 
 def test_labels_from_folder_fills_only_the_scans_that_have_a_file(street_recording,
@@ -61,6 +62,7 @@ def test_cli_runs_the_single_labelled_frame(tmp_path: Path):
     assert all(r["labelled"] == 1 and r["points/frame"] == 123389 for r in rows)
     # one frame: no motion channel can be non-zero, so the baseline finds nothing
     assert next(r for r in rows if r["model"] == "baseline (delayed)")["moving/frame"] == 0
+    assert rows[0]["window fills"].startswith("no (1 < 8 scans")
     assert (tmp_path / "table.md").read_text().count("\n") == len(rows) + 2
     assert all(Path(r["picture"]).is_file() for r in rows)
 

@@ -87,6 +87,7 @@ class CheckResult:
     mode: str
     moving: list[int]                 # predicted moving points per frame
     points: list[int]                 # finite points per frame
+    window: int = 1                   # scans the motion window needs before channels are non-zero
     labelled_frames: int = 0
     confusion: MosConfusion = field(default_factory=MosConfusion)
     picture: Path | None = None
@@ -106,7 +107,10 @@ class CheckResult:
         counts = self.counts()
         iou = self.iou
         return {"recording": self.recording, "model": self.candidate, "mode": self.mode,
-                "frames": len(self.moving), "points/frame": round(float(np.mean(self.points))),
+                "frames": len(self.moving),
+                "window fills": "yes" if len(self.moving) >= self.window else
+                f"no ({len(self.moving)} < {self.window} scans: motion all zero)",
+                "points/frame": round(float(np.mean(self.points))),
                 "moving/frame": round(float(np.mean(self.moving)), 1),
                 "moving max": int(max(self.moving)), "labelled": self.labelled_frames,
                 "TP FP FN": "" if counts is None else " ".join(map(str, counts)),
@@ -124,7 +128,8 @@ def check(rec: Recording, poses: list[np.ndarray], candidate: Candidate,
         results += seg.push(replace(scan, pose=pose))
     results += seg.flush()
     by_stamp = {r.scan.stamp_ns: r for r in results}
-    res = CheckResult(rec.name, candidate.name, candidate.cfg.motion.mode, [], [])
+    res = CheckResult(rec.name, candidate.name, candidate.cfg.motion.mode, [], [],
+                      candidate.cfg.motion.window)
     frame = picture_frame if picture_frame is not None else _picture_frame(labels)
     for i, scan in enumerate(rec.scans):
         result = by_stamp[scan.stamp_ns]
