@@ -6,7 +6,6 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-import torch
 import typer
 from helpers.bags import (
     CLOUD_FRAME,
@@ -33,9 +32,6 @@ from motionbev_core.cli.bags import register
 from motionbev_core.config import MotionBEVConfig
 from motionbev_core.errors import BagError
 from motionbev_core.io.bag_reader import BagReader
-from motionbev_core.model.arch import get_preset
-from motionbev_core.model.modelfile import export_model
-from motionbev_core.model.network import MotionBEVNet
 from motionbev_core.outputs import MOS_ODOM_TOPIC, MOS_TOPICS
 from motionbev_core.scan import Scan
 from motionbev_core.segmenter import Segmenter
@@ -56,19 +52,9 @@ RUNTIME = MotionBEVConfig().with_overrides(model={"num_threads": 1})
 
 
 @pytest.fixture(scope="session")
-def model_files(tmp_path_factory) -> dict[str, Path]:
-    """Random-init motionbev-lite model files, one per motion mode (not the bundled weights)."""
-    folder = tmp_path_factory.mktemp("models")
-    files = {}
-    for mode in ("delayed", "no_delay"):
-        cfg = MotionBEVConfig().with_overrides(motion={"mode": mode})
-        arch = get_preset("motionbev-lite").replace(motion_channels=cfg.motion.channels)
-        cfg = cfg.with_overrides(grid=dict(zip(("rho_bins", "phi_bins", "z_bins"),
-                                               arch.grid_size, strict=True)))
-        torch.manual_seed(0)
-        files[mode] = export_model(MotionBEVNet(arch).eval(), arch, cfg, folder / f"{mode}.pt",
-                                   provenance={"test": "random init"})
-    return files
+def model_files(tiny_model) -> dict[str, Path]:
+    """Untrained tiny model files, one per motion mode (not the bundled weights)."""
+    return {mode: tiny_model(mode) for mode in ("delayed", "no_delay")}
 
 
 @pytest.fixture(scope="module")
@@ -332,6 +318,7 @@ def test_cli_force_overwrites_and_prints_summary(tmp_path, frames, model_files, 
 # ---------------------------------------------------------------- real recordings
 
 
+@pytest.mark.slow
 @pytest.mark.skipif(not OUSTER_MCAP.is_file(), reason="shared Ouster MCAP is absent")
 def test_real_ouster_ros1_mcap_with_kiss_icp(tmp_path, model_files):
     out = tmp_path / "out"
@@ -350,6 +337,7 @@ def test_real_ouster_ros1_mcap_with_kiss_icp(tmp_path, model_files):
     assert summary.messages_copied == 273
 
 
+@pytest.mark.slow
 @pytest.mark.skipif(not KITTI_SEQ.is_dir(), reason="shared KITTI frames are absent")
 def test_real_kitti_converts_and_segments(tmp_path, model_files):
     kitti_to_bag(KITTI_SEQ, tmp_path / "kitti")

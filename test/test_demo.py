@@ -14,7 +14,10 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from helpers.ros import REPO, export_tiny_model
+
+pytest.importorskip("rclpy", reason="needs ROS 2: the ros extra or a sourced Jazzy")
+
+from helpers.ros import REPO
 from matplotlib.image import imread
 
 from motionbev_core.errors import ModelConfigError
@@ -25,6 +28,8 @@ from motionbev_core.io.semantickitti import KittiSequence
 from motionbev_core.render import COLOURS
 from motionbev_core.segmenter import bundled_model_path
 from motionbev_core.stamps import stamp_to_ns
+
+pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
 FRAMES = 12
 EXPECTED = FRAMES - 7  # delayed mode: the last 7 scans never complete
@@ -40,13 +45,12 @@ def _demo(*args: object, timeout: float = 300) -> subprocess.CompletedProcess:
 
 
 @pytest.fixture(scope="module")
-def untrained(tmp_path_factory) -> tuple[Path | None, str]:
+def untrained(tiny_model) -> tuple[Path | None, str]:
     """(None, "") with the bundled model; else (an untrained model file, why)."""
     try:
         bundled_model_path("delayed")
     except ModelConfigError as exc:
-        path = export_tiny_model(tmp_path_factory.mktemp("model") / "untrained.pt", "delayed")
-        return path, str(exc)
+        return tiny_model("delayed"), str(exc)
     return None, ""
 
 

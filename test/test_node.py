@@ -16,6 +16,9 @@ from typing import Any
 
 import numpy as np
 import pytest
+
+pytest.importorskip("rclpy", reason="needs ROS 2: the ros extra or a sourced Jazzy")
+
 from diagnostic_msgs.msg import DiagnosticArray
 from helpers.ros import (
     POINT_FIELDS,
@@ -24,7 +27,6 @@ from helpers.ros import (
     Participant,
     bound_sockets,
     cloud_msg,
-    export_tiny_model,
     non_loopback,
     odometry_msg,
     publish_sequence,
@@ -44,6 +46,8 @@ from motionbev_core.stamps import stamp_to_ns
 from motionbev_core.transforms import pose_from_xyzrpy
 from motionbev_ros.ros_env import free_domain_id
 
+pytestmark = pytest.mark.ros
+
 OUTPUTS = ("/motionbev/labeled", "/motionbev/moving", "/motionbev/static")
 K = 12
 DELAY = 7
@@ -52,10 +56,8 @@ LOSSLESS = {"input_reliability": "reliable", "queue_depth": 50, "diagnostics_per
 
 
 @pytest.fixture(scope="module")
-def models(tmp_path_factory) -> dict[str, str]:
-    tmp = tmp_path_factory.mktemp("models")
-    return {mode: str(export_tiny_model(tmp / f"{mode}.pt", mode))
-            for mode in ("delayed", "no_delay")}
+def models(tiny_model) -> dict[str, str]:
+    return {mode: str(tiny_model(mode)) for mode in ("delayed", "no_delay")}
 
 
 def _participant(domain: int, odometry: bool = False) -> Participant:

@@ -12,11 +12,13 @@ import threading
 from pathlib import Path
 
 import pytest
+
+pytest.importorskip("rclpy", reason="needs ROS 2: the ros extra or a sourced Jazzy")
+
 from diagnostic_msgs.msg import DiagnosticArray
 from helpers.ros import (
     REPO,
     Participant,
-    export_tiny_model,
     node_env,
     publish_sequence,
     start_node,
@@ -28,12 +30,14 @@ from sensor_msgs.msg import PointCloud2
 
 from motionbev_ros.ros_env import free_domain_id
 
+pytestmark = pytest.mark.ros
+
 VENV_BIN = Path(sys.executable).parent
 
 
 @pytest.fixture(scope="module")
-def model(tmp_path_factory) -> str:
-    return str(export_tiny_model(tmp_path_factory.mktemp("model") / "delayed.pt", "delayed"))
+def model(tiny_model) -> str:
+    return str(tiny_model("delayed"))
 
 
 def _assert_one_line_failure(params: dict, needle: str) -> None:
@@ -67,8 +71,8 @@ def test_malformed_command_line_is_one_line():
     assert "model_path:=" in lines[-1]
 
 
-def test_model_config_mismatch_is_one_line(tmp_path):
-    livox = export_tiny_model(tmp_path / "livox.pt", "delayed", preset="livox-avia")
+def test_model_config_mismatch_is_one_line(tiny_model):
+    livox = tiny_model("delayed", preset="livox-avia")
     _assert_one_line_failure({"model_path": str(livox)}, "was trained for grid.")
 
 
@@ -108,6 +112,7 @@ def test_sigterm_while_streaming_exits_cleanly(model):
     assert "Traceback" not in err and "worker stopped" not in err, err
 
 
+@pytest.mark.slow
 @pytest.mark.skipif(shutil.which("colcon", path=f"{VENV_BIN}{os.pathsep}{os.environ['PATH']}")
                     is None, reason="colcon is not installed")
 def test_colcon_installed_executable_runs(tmp_path, model):

@@ -12,6 +12,9 @@ import xml.etree.ElementTree as ET
 from dataclasses import replace
 
 import pytest
+
+pytest.importorskip("rclpy", reason="needs ROS 2: the ros extra or a sourced Jazzy")
+
 import yaml
 from diagnostic_msgs.msg import DiagnosticStatus
 from helpers.ros import REPO
@@ -22,6 +25,8 @@ from motionbev_ros import params as P
 from motionbev_ros.diagnostics import NodeStats, ThrottledLog, level_and_message
 from motionbev_ros.node import LatestQueue
 from motionbev_ros.ros_env import domain_in_use, free_domain_id, loopback_env, profile_path
+
+pytestmark = pytest.mark.ros
 
 # Config fields a running node must be able to set: all of model.*, plus these.
 RUNTIME_FIELDS = {f"model.{k}" for k in ModelConfig.model_fields} | {

@@ -13,6 +13,9 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
+
+pytest.importorskip("rclpy", reason="needs ROS 2: the ros extra or a sourced Jazzy")
+
 from helpers.bags import (
     CHATTER_TOPIC,
     CLOUD_TOPIC,
@@ -23,7 +26,7 @@ from helpers.bags import (
     read_raw,
     street_frames,
 )
-from helpers.ros import REPO, Participant, export_tiny_model, node_env, start_node, stop_node
+from helpers.ros import REPO, Participant, node_env, start_node, stop_node
 from nav_msgs.msg import Odometry
 from rclpy.qos import DurabilityPolicy, ReliabilityPolicy
 from rosbags.interfaces import QosReliability
@@ -42,6 +45,8 @@ from motionbev_core.stamps import stamp_to_ns
 from motionbev_core.tools.bag import BagSegmentJob
 from motionbev_ros.ros_env import free_domain_id
 from motionbev_ros.tools.player import playback_qos
+
+pytestmark = pytest.mark.ros
 
 DELAY = 7
 LABELED = "/motionbev/labeled"
@@ -187,10 +192,11 @@ def _labels_by_stamp(messages) -> dict[int, np.ndarray]:
             for m in messages}
 
 
-def test_live_node_fed_by_play_labels_like_the_offline_bag_tool(tmp_path):
+@pytest.mark.slow
+def test_live_node_fed_by_play_labels_like_the_offline_bag_tool(tmp_path, tiny_model):
     frames = street_frames(14)
     src = make_bag(tmp_path, "mcap", frames)
-    model = export_tiny_model(tmp_path / "tiny.pt", "delayed")
+    model = tiny_model("delayed")
     offline = BagSegmentJob(src, tmp_path / "offline", cfg=load_preset("hdl64"),
                             model_path=model).run()
     assert offline.frames_out == len(frames)

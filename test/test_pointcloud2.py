@@ -1,20 +1,33 @@
-"""PointCloud2 codec: layouts, round trips through both message factories, errors, real data."""
+"""PointCloud2 codec with rosbags messages: layouts, round trips, errors, real data (no ROS; the
+rclpy side is test_pointcloud2_rclpy.py)."""
 
 from __future__ import annotations
 
 import re
-import subprocess
-import sys
-from pathlib import Path
 from types import SimpleNamespace
 
 import numpy as np
 import pytest
-from rosbags.typesys import Stores, get_typestore
+from helpers.clouds import (
+    LIVOX,
+    ROS1,
+    ROS2,
+    ROUND_TRIP_LAYOUTS,
+    STAMP_NS,
+    XYZI,
+    assert_round_trip,
+    bits,
+    check_round_trip,
+    labelled,
+    layout,
+    make_cloud,
+    random_records,
+    ros2_header,
+)
+from helpers.shared_data import OUSTER_MCAP
 
 from motionbev_core.errors import CloudFormatError
 from motionbev_core.io.pointcloud2 import (
-    FieldSpec,
     decode,
     encode,
     rosbags_factory,
@@ -23,90 +36,6 @@ from motionbev_core.io.pointcloud2 import (
 )
 from motionbev_core.outputs import split_records
 from motionbev_core.stamps import stamp_to_ns
-
-SHARED = Path(__file__).resolve().parents[1].parent / "shared"
-OUSTER_MCAP = SHARED / "data" / "pointcloudset-ouster-os1-mcap" / "test.mcap"
-
-ROS2 = get_typestore(Stores.ROS2_JAZZY)
-ROS1 = get_typestore(Stores.ROS1_NOETIC)
-CODES = {"i1": 1, "u1": 2, "i2": 3, "u2": 4, "i4": 5, "u4": 6, "f4": 7, "f8": 8}
-STAMP_NS = 1_700_000_123_456_789_012
-
-
-# --- helpers ----------------------------------------------------------------------------------
-
-def layout(spec: list[tuple[str, str, int, int]], point_step: int, big: bool = False) -> np.dtype:
-    """dtype from (name, code, offset, count) tuples."""
-    order = ">" if big else "<"
-    return np.dtype({
-        "names": [s[0] for s in spec],
-        "formats": [np.dtype(order + s[1]) if s[3] == 1 else (order + s[1], (s[3],))
-                    for s in spec],
-        "offsets": [s[2] for s in spec],
-        "itemsize": point_step,
-    })
-
-
-def random_records(dtype: np.dtype, n: int, seed: int = 0) -> np.ndarray:
-    """Random field values; padding bytes are garbage (0xAB) so they cannot be mistaken."""
-    rng = np.random.default_rng(seed)
-    raw = np.full(n * dtype.itemsize, 0xAB, dtype=np.uint8)
-    rec = raw.view(dtype)
-    for name in dtype.names:
-        fdt = dtype.fields[name][0]
-        shape = (n, *fdt.shape)
-        if fdt.base.kind == "f":
-            rec[name] = rng.uniform(-50, 50, shape)
-        else:
-            info = np.iinfo(fdt.base)
-            rec[name] = rng.integers(info.min, info.max, shape, endpoint=True)
-    return rec
-
-
-def ros2_header(stamp_ns: int = STAMP_NS, frame_id: str = "lidar", store=ROS2):
-    sec, nanosec = divmod(stamp_ns, 1_000_000_000)
-    time = store.types["builtin_interfaces/msg/Time"](sec=sec, nanosec=nanosec)
-    extra = {"seq": 7} if store is ROS1 else {}
-    return store.types["std_msgs/msg/Header"](stamp=time, frame_id=frame_id, **extra)
-
-
-def specs_of(spec: list[tuple[str, str, int, int]]) -> list[FieldSpec]:
-    return [FieldSpec(name, offset, CODES[code], count) for name, code, offset, count in spec]
-
-
-def make_cloud(spec, rows: np.ndarray, *, row_step: int | None = None, big: bool = False,
-               factory=None, header=None):
-    """Message holding ``rows`` ([H, W] structured) with optional row padding (0xCD bytes)."""
-    height, width = rows.shape
-    point_step = rows.dtype.itemsize
-    row_step = row_step or width * point_step
-    data = np.full((height, row_step), 0xCD, dtype=np.uint8)
-    data[:, : width * point_step] = rows.view(np.uint8).reshape(height, width * point_step)
-    data = data.reshape(-1)
-    data.flags.writeable = False  # rosbags hands out read-only arrays
-    return (factory or rosbags_factory(ROS2))(
-        header=header or ros2_header(), height=height, width=width, fields=specs_of(spec),
-        is_bigendian=big, point_step=point_step, row_step=row_step, data=data, is_dense=False,
-    )
-
-
-def bits(values: np.ndarray) -> np.ndarray:
-    """Values as native little-endian raw bytes, for bit-exact comparison (NaN-safe)."""
-    arr = np.ascontiguousarray(values, dtype=values.dtype.newbyteorder("<"))
-    return arr.view(np.uint8)
-
-
-def rclpy_factory():
-    from motionbev_ros.cloud_factory import rclpy_cloud
-
-    return rclpy_cloud
-
-
-XYZI = [("x", "f4", 0, 1), ("y", "f4", 4, 1), ("z", "f4", 8, 1), ("intensity", "f4", 16, 1),
-        ("ring", "u2", 20, 1)]                      # 4 bytes padding after z, 10 at the end
-LIVOX = [("x", "f4", 0, 1), ("y", "f4", 4, 1), ("z", "f4", 8, 1), ("intensity", "f4", 12, 1),
-         ("tag", "u1", 16, 1), ("line", "u1", 17, 1), ("timestamp", "f8", 18, 1)]
-
 
 # --- decode -----------------------------------------------------------------------------------
 
@@ -203,21 +132,6 @@ def test_time_field_is_seconds_since_the_earliest_point(code, values, expected):
     np.testing.assert_allclose(cloud.time, expected, atol=1e-6)
 
 
-def test_rclpy_message_decodes_and_is_never_written():
-    dtype = layout(XYZI, 24)
-    rec = random_records(dtype, 30)
-    msg = make_cloud(XYZI, rec.reshape(1, -1), factory=rclpy_factory())
-    before = bytes(msg.data)
-    cloud = decode(msg)
-    np.testing.assert_array_equal(cloud.records["ring"], rec["ring"])
-    assert not cloud.records.flags.writeable
-    with pytest.raises(ValueError):
-        cloud.records["x"][0] = 1.0
-    to_scan(msg).xyz[:] = 0.0
-    encode(cloud.records, {"label": np.zeros(30, np.uint8)}, msg.header, rosbags_factory(ROS2))
-    assert bytes(msg.data) == before
-
-
 def test_data_as_bytes_and_list_are_accepted():
     dtype = layout(XYZI, 24)
     rec = random_records(dtype, 4)
@@ -285,46 +199,9 @@ def test_not_a_cloud():
 
 # --- encode -----------------------------------------------------------------------------------
 
-def _labelled(n: int, seed: int = 1):
-    rng = np.random.default_rng(seed)
-    label = rng.choice(np.array([0, 1, 255], dtype=np.uint8), n)
-    prob = np.where(label == 255, np.nan, rng.random(n)).astype(np.float32)
-    return label, prob
-
-
-def _assert_round_trip(cloud, out, label, prob, idx=slice(None)):
-    names = cloud.records.dtype.names
-    assert out.records.dtype.names == (*names, "label", "moving_prob")
-    for name in names:
-        np.testing.assert_array_equal(bits(out.records[name]), bits(cloud.records[name][idx]))
-        assert out.records.dtype.fields[name][1] == cloud.records.dtype.fields[name][1]
-    np.testing.assert_array_equal(out.records["label"], label[idx])
-    np.testing.assert_array_equal(bits(out.records["moving_prob"]), bits(prob[idx]))
-
-
-@pytest.mark.parametrize("factory_name", ["rosbags", "rclpy"])
-@pytest.mark.parametrize(
-    ("spec", "point_step", "big", "row_pad"),
-    [(XYZI, 32, False, 0), (XYZI, 24, True, 4), (LIVOX, 26, False, 0), (LIVOX, 26, True, 2)],
-)
-def test_round_trip_is_bit_exact(factory_name, spec, point_step, big, row_pad):
-    rec = random_records(layout(spec, point_step, big), 3 * 7).reshape(3, 7)
-    rec["x"][1, 2] = np.nan
-    msg = make_cloud(spec, rec, big=big, row_step=7 * point_step + row_pad)
-    cloud = decode(msg)
-    label, prob = _labelled(len(cloud))
-    factory = rosbags_factory(ROS2) if factory_name == "rosbags" else rclpy_factory()
-    out_msg = encode(cloud.records, {"label": label, "moving_prob": prob}, msg.header, factory)
-    assert (out_msg.height, out_msg.width, out_msg.is_bigendian) == (1, 21, False)
-    assert out_msg.is_dense is False
-    assert stamp_to_ns(out_msg.header.stamp) == STAMP_NS and out_msg.header.frame_id == "lidar"
-    out = decode(out_msg)
-    _assert_round_trip(cloud, out, label, prob)
-    # subsets keep input order and every field
-    idx = np.array([0, 3, 4, 20])
-    sub = decode(encode(cloud.records[idx], {"label": label[idx], "moving_prob": prob[idx]},
-                        msg.header, factory))
-    _assert_round_trip(cloud, sub, label, prob, idx)
+@pytest.mark.parametrize(("spec", "point_step", "big", "row_pad"), ROUND_TRIP_LAYOUTS)
+def test_round_trip_is_bit_exact(spec, point_step, big, row_pad):
+    check_round_trip(rosbags_factory(ROS2), spec, point_step, big, row_pad)
 
 
 def test_appended_field_offsets_and_point_step():
@@ -332,7 +209,7 @@ def test_appended_field_offsets_and_point_step():
         (XYZI, 32, 32, 36, 40), (LIVOX, 26, 26, 28, 32), (XYZI, 23, 23, 24, 28),
     ):
         cloud = decode(make_cloud(spec, random_records(layout(spec, point_step), 5)[None]))
-        label, prob = _labelled(5)
+        label, prob = labelled(5)
         out = encode(cloud.records, {"label": label, "moving_prob": prob}, ros2_header(),
                      rosbags_factory(ROS2))
         offsets = {f.name: (f.offset, f.datatype, f.count) for f in out.fields}
@@ -366,24 +243,6 @@ def test_encode_errors(extra, message):
         encode(rec, extra, ros2_header(), rosbags_factory(ROS2))
 
 
-def test_serialized_messages_round_trip_and_agree_across_libraries():
-    from rclpy.serialization import deserialize_message, serialize_message
-    from sensor_msgs.msg import PointCloud2
-
-    cloud = decode(make_cloud(LIVOX, random_records(layout(LIVOX, 26), 11)[None]))
-    label, prob = _labelled(11)
-    extra = {"label": label, "moving_prob": prob}
-    bag_msg = encode(cloud.records, extra, ros2_header(), rosbags_factory(ROS2))
-    ros_msg = encode(cloud.records, extra, ros2_header(), rclpy_factory())
-    bag_cdr = bytes(ROS2.serialize_cdr(bag_msg, "sensor_msgs/msg/PointCloud2"))
-    ros_cdr = bytes(serialize_message(ros_msg))
-    assert len(bag_cdr) == len(ros_cdr)  # CDR alignment padding bytes may differ
-    for msg in (ROS2.deserialize_cdr(ros_cdr, "sensor_msgs/msg/PointCloud2"),
-                deserialize_message(bag_cdr, PointCloud2)):
-        assert stamp_to_ns(msg.header.stamp) == STAMP_NS and msg.is_dense == bag_msg.is_dense
-        _assert_round_trip(cloud, decode(msg), label, prob)
-
-
 def test_rosbags_ros1_factory_and_header_conversion():
     ros1_header = ros2_header(store=ROS1)
     cloud = decode(make_cloud(XYZI, random_records(layout(XYZI, 24), 3)[None],
@@ -413,7 +272,7 @@ def test_split_records_follows_the_label_conventions(include):
     rec["x"][::7] = np.nan
     for axis in "xyz":
         rec[axis][::11] = 0.0
-    label, _ = _labelled(300, seed=4)
+    label, _ = labelled(300, seed=4)
     valid = valid_xyz(np.stack([rec["x"], rec["y"], rec["z"]], 1))
     moving, static = split_records(rec, label, include)
     assert np.intersect1d(moving, static).size == 0
@@ -432,13 +291,6 @@ def test_split_records_rejects_bad_labels():
         split_records(rec, np.array([0, 1, 2, 255], np.uint8))
     with pytest.raises(CloudFormatError, match="shape"):
         split_records(rec, np.zeros(3, np.uint8))
-
-
-def test_core_never_imports_rclpy():
-    code = ("import sys, motionbev_core.io.pointcloud2, motionbev_core.poses.interpolate; "
-            "sys.exit('rclpy' in sys.modules)")
-    root = Path(__file__).resolve().parents[1]
-    assert subprocess.run([sys.executable, "-c", code], cwd=root).returncode == 0
 
 
 # --- real data --------------------------------------------------------------------------------
@@ -461,13 +313,13 @@ def test_real_ouster_mcap_ros1_clouds():
         assert np.isfinite(cloud.xyz[cloud.valid]).all()
         assert 0.0 <= cloud.time.min() and cloud.time.max() < 0.2   # a 10 Hz sweep, in s
         np.testing.assert_array_equal(cloud.intensity, cloud.records["intensity"])
-        label, prob = _labelled(len(cloud))
+        label, prob = labelled(len(cloud))
         label[~cloud.valid] = 255
         out_msg = encode(cloud.records, {"label": label, "moving_prob": prob}, msg.header,
                          rosbags_factory(ROS2))
         assert out_msg.header.frame_id == "os1_lidar"
         assert out_msg.is_dense == bool(np.isfinite(cloud.xyz).all())
-        _assert_round_trip(cloud, decode(out_msg), label, prob)
+        assert_round_trip(cloud, decode(out_msg), label, prob)
         scan = to_scan(msg)
         assert scan.stamp_ns == stamp_to_ns(msg.header.stamp)
         assert scan.finite.sum() == cloud.valid.sum()

@@ -4,30 +4,13 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-import torch
 from helpers.scenes import street
 
 from motionbev_core.config import MotionBEVConfig
 from motionbev_core.errors import ModelConfigError, PoseError
-from motionbev_core.model.arch import get_preset
-from motionbev_core.model.modelfile import export_model
-from motionbev_core.model.network import MotionBEVNet
 from motionbev_core.outputs import output_masks
 from motionbev_core.scan import LABEL_UNKNOWN, Scan
 from motionbev_core.segmenter import Segmenter
-
-
-def _model_file(tmp_path, mode: str, mask: bool = True) -> tuple[str, MotionBEVConfig]:
-    cfg = MotionBEVConfig().with_overrides(motion={"mode": mode},
-                                           grid={"mask_out_of_grid": mask})
-    arch = get_preset("motionbev-lite").replace(motion_channels=cfg.motion.channels)
-    cfg = cfg.with_overrides(grid=dict(zip(("rho_bins", "phi_bins", "z_bins"), arch.grid_size,
-                                           strict=True)))
-    torch.manual_seed(0)
-    net = MotionBEVNet(arch).eval()
-    path = tmp_path / f"{mode}.pt"
-    export_model(net, arch, cfg, path, provenance={"test": "random init"})
-    return str(path), cfg
 
 
 @pytest.fixture(scope="module")
@@ -36,8 +19,8 @@ def frames():
 
 
 @pytest.fixture(scope="module", params=["delayed", "no_delay"])
-def segmenter(request, tmp_path_factory):
-    path, cfg = _model_file(tmp_path_factory.mktemp("m"), request.param)
+def segmenter(request, tiny_model):
+    path = tiny_model(request.param, mask_out_of_grid=True)
     return Segmenter(MotionBEVConfig().with_overrides(motion={"mode": request.param}), path)
 
 
@@ -121,8 +104,8 @@ def test_empty_and_all_nan_scans_are_labelled(segmenter, frames):
     assert (results[1].label == LABEL_UNKNOWN).all()
 
 
-def test_model_for_other_mode_is_refused(tmp_path):
-    path, _ = _model_file(tmp_path, "delayed")
+def test_model_for_other_mode_is_refused(tiny_model):
+    path = tiny_model("delayed")
     with pytest.raises(ModelConfigError, match="mode"):
         Segmenter(MotionBEVConfig().with_overrides(motion={"mode": "no_delay"}), path)
 
@@ -134,9 +117,9 @@ def test_grid_resolution_follows_the_model(segmenter):
 
 
 
-def test_one_bad_intensity_changes_no_other_point(tmp_path, frames):
+def test_one_bad_intensity_changes_no_other_point(tiny_model, frames):
     """A NaN / Inf / huge intensity once turned every in-grid point static with NaN prob."""
-    path, _ = _model_file(tmp_path, "no_delay")
+    path = tiny_model("no_delay", arch="motionbev-lite", mask_out_of_grid=True)
     seg = Segmenter(MotionBEVConfig().with_overrides(motion={"mode": "no_delay"}), path)
     scan = frames[0].scan
 

@@ -300,6 +300,7 @@ def _read_metrics(path: Path) -> list[dict]:
         return list(csv.DictReader(f))
 
 
+@pytest.mark.slow
 def test_training_learns_resumes_and_exports_a_loadable_model(street_seq, tmp_path):
     cfg_path = tmp_path / "train.yaml"
     cfg_path.write_text(yaml.safe_dump(tiny_config([street_seq], [street_seq])))
@@ -368,6 +369,7 @@ print("RESULT", os.environ["RANK"], os.environ["WORLD_SIZE"], summary.iterations
 """
 
 
+@pytest.mark.slow
 def test_two_process_gloo_training_with_torchrun(street_seq, tmp_path):
     val_seq = write_street_sequence(tmp_path / "kitti" / "01", street(frames=6, box_speed=1.5))
     cfg = tiny_config([street_seq], [val_seq], epochs=2)

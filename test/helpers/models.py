@@ -1,11 +1,15 @@
-"""Small random networks and inputs for the model tests."""
+"""Small random networks, their inputs, and the tiny model file every pipeline test runs."""
 
 from __future__ import annotations
+
+from pathlib import Path
 
 import torch
 from torch import nn
 
-from motionbev_core.model.arch import ArchConfig
+from motionbev_core.config import load_preset
+from motionbev_core.model.arch import ArchConfig, get_preset
+from motionbev_core.model.modelfile import config_for_arch, export_model
 from motionbev_core.model.network import MotionBEVNet
 
 # A tiny architecture: phi 32 so that every level has an even width (exact phi-shift
@@ -46,3 +50,23 @@ def random_inputs(arch: ArchConfig, n: int, seed: int = 0, batch_size: int = 1,
                          torch.randint(0, z, (n,), generator=gen)], dim=1)
     batch = torch.randint(0, batch_size, (n,), generator=gen)
     return feat, motion, index, batch, batch_size
+
+
+TINY_FILE = ArchConfig("test-tiny", motion_channels=8, grid_size=(64, 64, 8), width=4,
+                       pointnet_dims=(8, 16), compression=4)
+
+
+def export_tiny_model(path: Path, mode: str = "delayed", preset: str = "hdl64",
+                      arch: str | None = None, **grid: object) -> Path:
+    """An untrained model file for ``preset`` and ``mode``: :data:`TINY_FILE` (fast on CPU), or
+    the architecture preset ``arch`` at random initialisation.
+
+    ``grid`` fields (e.g. ``mask_out_of_grid=True``) are embedded in its config. Tests take it
+    through the ``tiny_model`` fixture (conftest.py), which builds each variant once.
+    """
+    base = load_preset(preset).with_overrides(motion={"mode": mode}, grid=grid)
+    net_arch = (TINY_FILE if arch is None else get_preset(arch)).replace(
+        motion_channels=base.motion.channels)
+    torch.manual_seed(0)
+    return export_model(MotionBEVNet(net_arch).eval(), net_arch, config_for_arch(net_arch, base),
+                        path, provenance={"test": "untrained"})

@@ -148,23 +148,6 @@ def street_sequence(frames: int = 12, base_to_lidar: np.ndarray | None = None,
     return seq
 
 
-def export_tiny_model(path: Path, mode: str, preset: str = "hdl64") -> Path:
-    """An untrained, very small model file for ``preset`` and ``mode`` (fast on CPU)."""
-    import torch
-
-    from motionbev_core.config import load_preset
-    from motionbev_core.model.arch import ArchConfig
-    from motionbev_core.model.modelfile import config_for_arch, export_model
-    from motionbev_core.model.network import MotionBEVNet
-
-    base = load_preset(preset).with_overrides(motion={"mode": mode})
-    arch = ArchConfig("test-tiny", motion_channels=base.motion.channels, grid_size=(64, 64, 8),
-                      width=4, pointnet_dims=(8, 16), compression=4)
-    torch.manual_seed(0)
-    return export_model(MotionBEVNet(arch).eval(), arch, config_for_arch(arch, base), path,
-                        provenance={"test": "untrained"})
-
-
 # --- participants -----------------------------------------------------------------------------
 
 class Spinner:
