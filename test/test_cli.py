@@ -3,6 +3,8 @@ baseline, features, import-checkpoint errors."""
 
 from __future__ import annotations
 
+import shutil
+
 import numpy as np
 import pytest
 from typer.testing import CliRunner
@@ -78,6 +80,32 @@ def test_existing_predictions_are_refused_or_replaced_cleanly(sim, tmp_path):
                                                         for n in KittiSequence(sim).frame_ids()]
     assert sorted(p.name for p in folder.parent.iterdir()) == ["predictions"]
     assert "10 frames" in invoke("eval", "--gt", sim, "--pred", tmp_path)
+
+
+def test_non_increasing_times_warn_and_fall_back_to_nominal_spacing(sim, tmp_path):
+    """All-zero times.txt once restarted the motion window at every frame, silently."""
+    seq = tmp_path / "seq" / "sequences" / "00"
+    shutil.copytree(sim, seq)
+    (seq / "times.txt").write_text("0.0\n" * 10)
+    invoke("baseline", sim, "--out", tmp_path / "good")
+    result = runner.invoke(app, ["baseline", str(seq), "--out", str(tmp_path / "zeros")])
+    assert result.exit_code == 0, result.output
+    assert "stamps do not increase (9 times, first at scan 1" in result.stderr
+    assert "assuming 0.1 s between scans" in result.stderr
+    assert "motion window restarted" not in result.stderr
+    for name in KittiSequence(sim).frame_ids():
+        np.testing.assert_array_equal(read_predictions(tmp_path / "zeros", "00", name),
+                                      read_predictions(tmp_path / "good", "00", name))
+
+
+def test_window_restarts_are_reported(sim, tmp_path):
+    seq = tmp_path / "seq" / "sequences" / "00"
+    shutil.copytree(sim, seq)
+    times = [0.1 * i + (5.0 if i >= 5 else 0.0) for i in range(10)]  # one 5 s gap
+    (seq / "times.txt").write_text("".join(f"{t}\n" for t in times))
+    result = runner.invoke(app, ["baseline", str(seq), "--out", str(tmp_path / "pred")])
+    assert result.exit_code == 0, result.output
+    assert "warning: the motion window restarted 1 times" in result.stderr
 
 
 def test_features_draws_a_picture(sim, tmp_path):

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import warnings
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
@@ -68,6 +69,23 @@ def one_line_errors() -> Iterator[None]:
         yield
     except (MotionBEVError, OSError) as exc:
         fail(str(exc))
+
+
+def warn(text: str) -> None:
+    """One yellow ``warning:`` line on stderr."""
+    err_console.print(Text(f"warning: {text}", style="yellow"), soft_wrap=True)
+
+
+@contextmanager
+def shown_warnings() -> Iterator[None]:
+    """Python warnings raised inside the block become one ``warning:`` line each."""
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        try:
+            yield
+        finally:
+            for w in caught:
+                warn(str(w.message))
 
 
 @contextmanager

@@ -26,7 +26,9 @@ from motionbev_core.cli.common import (
     progress,
     rows_table,
     runtime_config,
+    shown_warnings,
     stage_table,
+    warn,
 )
 from motionbev_core.cli.plugins import register_plugins
 from motionbev_core.config import FeatureGrid
@@ -120,7 +122,7 @@ def _segment_kitti(seq_dir: Path, out: Path, build: Callable[[], Segmenter], tit
     from motionbev_core.io.semantickitti import KittiSequence, prediction_folder
     from motionbev_core.tools.run import segment_sequence
 
-    with one_line_errors():
+    with one_line_errors(), shown_warnings():
         seq = KittiSequence(seq_dir)
         with prediction_folder(out, seq.name, overwrite=force) as pred_root:
             seg = build()
@@ -131,6 +133,11 @@ def _segment_kitti(seq_dir: Path, out: Path, build: Callable[[], Segmenter], tit
     console.print(stage_table(f"{seg.model_name} ({seg.cfg.motion.mode}) ms per frame{title}",
                               stage_ms))
     console.print(f"predictions: {out}/sequences/{seq.name}/predictions")
+    if seg.bad_intensity:
+        warn(f"{seg.bad_intensity} points had a NaN or Inf intensity (fed to the network as 0)")
+    if seg.resets:
+        warn(f"the motion window restarted {seg.resets} times (a stamp went back or jumped by "
+             f"more than {seg.cfg.motion.max_gap_s} s)")
     if confusion is not None:
         console.print(rows_table(f"{seq.name}: moving IoU", confusion.result().to_rows()))
 

@@ -6,7 +6,8 @@ A sequence folder (``.../sequences/08``) holds::
     labels/NNNNNN.label    uint32 (optional): semantic = lower 16 bits, instance = upper 16
     poses.txt              one 3x4 row-major T_world_cam0 per scan (camera frame)
     calib.txt              ``KEY: numbers`` lines; ``Tr`` = T_cam0_velo (3x4)
-    times.txt              seconds, one per scan (optional)
+    times.txt              seconds, one per scan (optional; missing or not strictly increasing:
+                           a warning, and the nominal 0.1 s spacing instead)
 
 Poses are returned in the LiDAR frame relative to the first scan,
 ``T_i = inv(Tr) @ inv(P_0) @ P_i @ Tr`` (what the MotionBEV authors' generator uses).
@@ -267,7 +268,16 @@ class KittiSequence:
         times = read_times_file(path)
         if len(times) != n:
             raise DatasetError(f"{path}: {len(times)} stamps for {n} scans")
-        return np.round(times * 1e9).astype(np.int64), True
+        stamps = np.round(times * 1e9).astype(np.int64)
+        bad = np.flatnonzero(np.diff(stamps) <= 0)
+        if len(bad):  # every such step would restart the motion window
+            k = int(bad[0]) + 1
+            warnings.warn(
+                f"{path}: stamps do not increase ({len(bad)} times, first at scan {k}: "
+                f"{times[k - 1]:g} s then {times[k]:g} s); ignoring times.txt and assuming "
+                f"{DEFAULT_SCAN_PERIOD_S} s between scans", stacklevel=3)
+            return np.arange(n, dtype=np.int64) * int(DEFAULT_SCAN_PERIOD_S * 1e9), False
+        return stamps, True
 
     @property
     def name(self) -> str:
