@@ -12,6 +12,8 @@ import pytest
 from helpers.bags import make_bag
 from helpers.scenes import street
 
+pytestmark = pytest.mark.slow
+
 
 @pytest.fixture(scope="module")
 def long_bag(tmp_path_factory):
