@@ -37,26 +37,43 @@ def split_records(
 
 
 OUTPUT_CLOUDS = ("labeled", "moving", "static")
+OUTPUT_FIELDS = ("label", "moving_prob")
+
+
+def without_output_fields(records: np.ndarray) -> np.ndarray:
+    """``records`` less any field named like one we add (:data:`OUTPUT_FIELDS`): a labelled
+    cloud fed back in (one node's ``~/labeled`` into another) is labelled again, its old
+    ``label`` / ``moving_prob`` replaced by ours. A view: the old values' bytes stay in the
+    point as unnamed padding."""
+    names = [n for n in records.dtype.names if n not in OUTPUT_FIELDS]
+    if len(names) == len(records.dtype.names):
+        return records
+    fields = records.dtype.fields
+    return records.view(np.dtype({"names": names, "formats": [fields[n][0] for n in names],
+                                  "offsets": [fields[n][1] for n in names],
+                                  "itemsize": records.dtype.itemsize}))
 
 
 def result_clouds(result: Result, factory: CloudFactory, static_includes_out_of_range: bool = True,
                   which: tuple[str, ...] = OUTPUT_CLOUDS) -> dict[str, Any]:
     """The output clouds of a result (labeled: every point + label + moving_prob; moving;
-    static), each with the header of the scan it labels."""
+    static), each with the header of the scan it labels. Input fields named ``label`` or
+    ``moving_prob`` are replaced (:func:`without_output_fields`)."""
     scan = result.scan
     if scan.fields is None:
         raise ScanError("result scan carries no input records (Scan.fields) to encode")
+    records = without_output_fields(scan.fields)
     clouds: dict[str, Any] = {}
     if "labeled" in which:
-        clouds["labeled"] = encode(scan.fields, {"label": result.label,
-                                                 "moving_prob": result.moving_prob},
+        clouds["labeled"] = encode(records, {"label": result.label,
+                                             "moving_prob": result.moving_prob},
                                    scan.header, factory)
     if "moving" in which or "static" in which:
-        moving, static = split_records(scan.fields, result.label, static_includes_out_of_range,
+        moving, static = split_records(records, result.label, static_includes_out_of_range,
                                        valid=scan.finite)
         for name, idx in (("moving", moving), ("static", static)):
             if name in which:
-                clouds[name] = encode(take_records(scan.fields, idx), {}, scan.header, factory)
+                clouds[name] = encode(take_records(records, idx), {}, scan.header, factory)
     return clouds
 
 

@@ -34,7 +34,8 @@ from motionbev_core.io.pointcloud2 import (
     to_scan,
     valid_xyz,
 )
-from motionbev_core.outputs import split_records
+from motionbev_core.outputs import result_clouds, split_records
+from motionbev_core.scan import Result
 from motionbev_core.stamps import stamp_to_ns
 
 # --- decode -----------------------------------------------------------------------------------
@@ -323,3 +324,22 @@ def test_real_ouster_mcap_ros1_clouds():
         scan = to_scan(msg)
         assert scan.stamp_ns == stamp_to_ns(msg.header.stamp)
         assert scan.finite.sum() == cloud.valid.sum()
+
+
+def test_a_labelled_cloud_is_labelled_again():
+    """A cloud with our output fields (one node's ~/labeled into another) once made every
+    publish fail; now its label / moving_prob are replaced by the new ones."""
+    factory = rosbags_factory(ROS2)
+    old_label, old_prob = labelled(50, seed=2)
+    fed_back = encode(random_records(layout(XYZI, 24), 50, seed=1),
+                      {"label": old_label, "moving_prob": old_prob}, ros2_header(), factory)
+    scan = to_scan(fed_back)
+    label, prob = labelled(50, seed=3)
+    clouds = result_clouds(Result(scan=scan, label=label, moving_prob=prob), factory)
+    out = decode(clouds["labeled"])
+    names = tuple(n for n, *_ in XYZI)
+    assert out.records.dtype.names == (*names, "label", "moving_prob")
+    np.testing.assert_array_equal(out.records["label"], label)
+    np.testing.assert_array_equal(bits(out.records["moving_prob"]), bits(prob))
+    for name in ("moving", "static"):
+        assert decode(clouds[name]).records.dtype.names == names
