@@ -10,6 +10,7 @@ geometric baseline (``baseline.BaselinePredictor``).
 from __future__ import annotations
 
 import time
+from collections import deque
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Protocol
@@ -21,7 +22,7 @@ from motionbev_core.config import MotionBEVConfig
 from motionbev_core.errors import ModelConfigError, PoseError
 from motionbev_core.grid import PolarGrid, PolarProjection, clean_intensity
 from motionbev_core.model.modelfile import LoadedModel, load_model
-from motionbev_core.motion import MotionWindow, is_time_jump
+from motionbev_core.motion import MotionOutput, MotionWindow, is_time_jump
 from motionbev_core.scan import LABEL_UNKNOWN, Result, Scan
 
 WEIGHTS_DIR = Path(__file__).resolve().parent / "weights"
@@ -104,7 +105,9 @@ class Segmenter:
         self.resets = 0
         self.bad_intensity = 0  # points whose intensity was NaN / Inf (fed to the network as 0)
         self.unscored = 0       # in-grid points the predictor gave no finite probability (255)
+        self.dropped_stale = 0  # results dropped uninferred: older than push's stale_before_ns
         self._last_stamp_ns: int | None = None
+        self._stamps: deque[int] = deque(maxlen=self.cfg.motion.window)
 
     @property
     def model_name(self) -> str:
@@ -122,11 +125,24 @@ class Segmenter:
     def window_fill(self) -> int:
         return self.window.fill
 
-    def push(self, scan: Scan) -> list[Result]:
-        """Add one scan (its pose is required); return the results that became complete."""
+    @property
+    def window_spacing_s(self) -> float | None:
+        """Mean stamp spacing of the scans in the motion window (the models are trained on
+        0.1 s); larger when scans are dropped upstream. None with fewer than two scans."""
+        if len(self._stamps) < 2:
+            return None
+        return (self._stamps[-1] - self._stamps[0]) * 1e-9 / (len(self._stamps) - 1)
+
+    def push(self, scan: Scan, stale_before_ns: int | None = None) -> list[Result]:
+        """Add one scan (its pose is required); return the results that became complete.
+
+        ``stale_before_ns``: results of scans stamped before it are dropped before the network
+        runs (counted in ``dropped_stale``), so a worker that has fallen behind spends no time
+        on labels nobody wants any more and can take the next scans sooner.
+        """
         if scan.pose is None:
             raise PoseError(f"scan at stamp {scan.stamp_ns} ns has no pose")
-        results = self._check_time(scan.stamp_ns)
+        results = self._check_time(scan.stamp_ns, stale_before_ns)
         t0 = time.perf_counter()
         finite_idx = np.flatnonzero(scan.finite)
         xyz = scan.xyz[finite_idx]
@@ -141,22 +157,22 @@ class Segmenter:
         pending.timings_ms["preprocess"] = (t1 - t0) * 1e3
         for out in outputs:
             out.token.timings_ms["features"] = (t2 - t1) * 1e3
-            results.append(self._infer(out.token, out.channels))
-        return results
+        return results + self._complete(outputs, stale_before_ns)
 
-    def flush(self) -> list[Result]:
+    def flush(self, stale_before_ns: int | None = None) -> list[Result]:
         """End of sequence: the results of every scan still in the window, in order."""
         self._last_stamp_ns = None
+        self._stamps.clear()
         t0 = time.perf_counter()
         outputs = self.window.flush()
         features_ms = (time.perf_counter() - t0) * 1e3
         for out in outputs:
             out.token.timings_ms["features"] = features_ms
-        return [self._infer(o.token, o.channels) for o in outputs]
+        return self._complete(outputs, stale_before_ns)
 
-    def reset(self) -> list[Result]:
+    def reset(self, stale_before_ns: int | None = None) -> list[Result]:
         """Time jump or pose loss: finish the pending scans, then start a fresh window."""
-        return self.flush()
+        return self.flush(stale_before_ns)
 
     def is_time_jump(self, stamp_ns: int) -> bool:
         """Would a scan at ``stamp_ns`` restart the window (stamp going back, or a gap)?"""
@@ -175,11 +191,22 @@ class Segmenter:
         for _ in range(runs):
             self._infer(_Pending(scan, np.arange(n), self.grid.project(scan.xyz)), channels)
 
-    def _check_time(self, stamp_ns: int) -> list[Result]:
+    def _check_time(self, stamp_ns: int, stale_before_ns: int | None) -> list[Result]:
         jump = self.is_time_jump(stamp_ns)
-        results = self.reset() if jump else []
+        results = self.reset(stale_before_ns) if jump else []
         self.resets += int(jump)
         self._last_stamp_ns = stamp_ns
+        self._stamps.append(stamp_ns)
+        return results
+
+    def _complete(self, outputs: list[MotionOutput], stale_before_ns: int | None) -> list[Result]:
+        """Infer the outputs whose scan is not stale; count the others."""
+        results = []
+        for out in outputs:
+            if stale_before_ns is not None and out.token.scan.stamp_ns < stale_before_ns:
+                self.dropped_stale += 1
+            else:
+                results.append(self._infer(out.token, out.channels))
         return results
 
     def _infer(self, pending: _Pending, channels: np.ndarray) -> Result:

@@ -142,3 +142,17 @@ def test_one_bad_intensity_changes_no_other_point(tiny_model, frames):
         scored = dirty.label != LABEL_UNKNOWN
         assert scored.sum() > 1000 and np.isfinite(dirty.moving_prob[scored]).all()
     assert seg.bad_intensity == 3
+
+
+def test_stale_results_are_dropped_before_the_network(segmenter, frames):
+    segmenter.reset()
+    before, results = segmenter.dropped_stale, []
+    for f in frames:
+        results += segmenter.push(f.scan, stale_before_ns=f.scan.stamp_ns - 300_000_000)
+    if segmenter.cfg.motion.mode == "delayed":  # every label is 0.7 s old: all stale
+        assert results == [] and segmenter.dropped_stale == before + len(frames) - 7
+    else:
+        assert len(results) == len(frames) and segmenter.dropped_stale == before
+    assert segmenter.window_spacing_s == pytest.approx(0.1)
+    segmenter.flush()
+    assert segmenter.window_spacing_s is None
