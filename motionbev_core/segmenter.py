@@ -72,7 +72,7 @@ class NetworkPredictor:
         feat = torch.from_numpy(proj.features).to(dev)
         motion = torch.from_numpy(np.ascontiguousarray(channels)).to(dev)
         index = torch.from_numpy(proj.index).to(dev)
-        batch = torch.zeros(len(index), dtype=torch.int64, device=dev)
+        batch = torch.zeros_like(index[:, 0])
         with torch.inference_mode():
             logits = self.model.module(feat, motion, index, batch, 1).float()
             margin = logits[:, 1] - logits[:, 0]
