@@ -57,6 +57,24 @@ class PolarGrid:
 
     def project(self, xyz: np.ndarray, intensity: np.ndarray | None = None) -> PolarProjection:
         """Project finite float32 points [M, 3]; intensity [M] (zeros when None)."""
+        xyz, intensity = self._checked(xyz, intensity)
+        rho, phi = _polar(xyz)
+        return self._project(xyz, intensity, rho, phi, self._in_grid(rho, phi, xyz[:, 2]))
+
+    def project_in_grid(self, xyz: np.ndarray, intensity: np.ndarray | None = None,
+                        ) -> tuple[np.ndarray, PolarProjection]:
+        """(indices of the points ``project`` marks in_grid, their projection) - the same
+        values, without computing the points outside the grid."""
+        xyz, intensity = self._checked(xyz, intensity)
+        rho, phi = _polar(xyz)
+        inside = self._in_grid(rho, phi, xyz[:, 2])
+        if inside is None:
+            return np.arange(len(xyz)), self._project(xyz, intensity, rho, phi, None)
+        sel = np.flatnonzero(inside)
+        return sel, self._project(xyz[sel], intensity[sel], rho[sel], phi[sel], None)
+
+    def _checked(self, xyz: np.ndarray, intensity: np.ndarray | None,
+                 ) -> tuple[np.ndarray, np.ndarray]:
         xyz = np.asarray(xyz)
         if xyz.ndim != 2 or xyz.shape[1] != 3:
             raise ScanError(f"points must have shape [M, 3], got {xyz.shape}")
@@ -65,27 +83,65 @@ class PolarGrid:
             raise ScanError("PolarGrid.project needs finite points; mask non-finite rows first")
         m = len(xyz)
         if intensity is None:
-            intensity = np.zeros(m, dtype=np.float32)
-        elif len(intensity) != m:
+            return xyz, np.zeros(m, dtype=np.float32)
+        if len(intensity) != m:
             raise ScanError(f"intensity has {len(intensity)} values for {m} points")
+        return xyz, np.asarray(intensity)
+
+    def _in_grid(self, rho: np.ndarray, phi: np.ndarray, z: np.ndarray) -> np.ndarray | None:
+        """Inside the closed bounds (float32 tests equal to the float64 ones); None when the
+        grid clips instead of masking."""
+        if not self.cfg.mask_out_of_grid:
+            return None
+        inside = np.ones(len(rho), dtype=bool)
+        for value, lo, hi in zip((rho, phi, z), self.min_bound, self.max_bound, strict=True):
+            inside &= value >= float32_bound(lo, lower=True)
+            inside &= value <= float32_bound(hi, lower=False)
+        return inside
+
+    def _project(self, xyz: np.ndarray, intensity: np.ndarray, rho: np.ndarray,
+                 phi: np.ndarray, in_grid: np.ndarray | None) -> PolarProjection:
+        m = len(xyz)
         features = np.empty((m, 9), dtype=np.float32)
         index = np.empty((m, 3), dtype=np.int64)
-        in_grid = np.ones(m, dtype=bool)
-        x, y, z = xyz[:, 0], xyz[:, 1], xyz[:, 2]
-        rho = np.sqrt(x * x + y * y)    # float32 steps, as the reference rounds them
-        phi = np.arctan2(y, x)
-        # one contiguous 1-D pass per axis (strided [M, 3] float64 temporaries cost 4x more)
-        for axis, value in enumerate((rho, phi, z)):
+        v64 = np.empty(m, dtype=np.float64)
+        centre = np.empty(m, dtype=np.float64)
+        # one contiguous 1-D pass per axis, in place (strided [M, 3] float64 temporaries cost
+        # 4x more); the float64 steps are the reference's: floor((clip(v) - lo) / width), then
+        # the offset v - ((i + 0.5) * width + lo)
+        for axis, value in enumerate((rho, phi, xyz[:, 2])):
             lo, hi, width = self.min_bound[axis], self.max_bound[axis], self.interval[axis]
-            v64 = value.astype(np.float64)
-            i = np.floor((np.clip(v64, lo, hi) - lo) / width).astype(np.int64)
-            index[:, axis] = i
-            features[:, axis] = v64 - ((i + 0.5) * width + lo)
+            v64[:] = value
+            np.clip(v64, lo, hi, out=centre)
+            centre -= lo
+            centre /= width
+            np.floor(centre, out=centre)
+            index[:, axis] = centre
+            centre += 0.5
+            centre *= width
+            centre += lo
+            np.subtract(v64, centre, out=features[:, axis], casting="same_kind")
             features[:, 3 + axis] = value
-            if self.cfg.mask_out_of_grid:
-                in_grid &= (v64 >= lo) & (v64 <= hi)
         features[:, 6:8] = xyz[:, :2]
         features[:, 8] = intensity
         cell_key = index[:, 0] * self.size[1] + index[:, 1]
         voxel_key = cell_key * self.size[2] + index[:, 2]
-        return PolarProjection(index, features, in_grid, cell_key, voxel_key)
+        return PolarProjection(index, features, np.ones(m, dtype=bool) if in_grid is None
+                               else in_grid, cell_key, voxel_key)
+
+
+def _polar(xyz: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """float32 rho and phi, in the reference's float32 steps."""
+    x, y = xyz[:, 0], xyz[:, 1]
+    return np.sqrt(x * x + y * y), np.arctan2(y, x)
+
+
+def float32_bound(bound: float, lower: bool) -> np.float32:
+    """The float32 b32 with ``v >= b32 <=> v >= bound`` (lower) or ``v <= b32 <=> v <= bound``
+    for every float32 v."""
+    b32 = np.float32(bound)
+    if lower and float(b32) < bound:
+        return np.nextafter(b32, np.float32(np.inf))
+    if not lower and float(b32) > bound:
+        return np.nextafter(b32, np.float32(-np.inf))
+    return b32

@@ -29,7 +29,7 @@ import torch
 
 from motionbev_core.config import GridConfig, MotionConfig, MotionImageConfig
 from motionbev_core.errors import ConfigError, ScanError
-from motionbev_core.grid import PolarGrid
+from motionbev_core.grid import PolarGrid, float32_bound
 from motionbev_core.motion_causal import CausalChannels
 from motionbev_core.scan import check_pose
 
@@ -129,7 +129,7 @@ class NetworkImage:
         self._interval = PolarGrid(cfg).interval
         self._limit_phi = cfg.phi_max - cfg.phi_min < 2 * math.pi - 1e-6
         names = ("rho_min", "rho_max", "z_min", "z_max", "phi_min", "phi_max")
-        self._bounds32 = {n: _float32_bound(getattr(cfg, n), n.endswith("min")) for n in names}
+        self._bounds32 = {n: float32_bound(getattr(cfg, n), n.endswith("min")) for n in names}
         # float32 bin coordinates (in bins) are off by less than 4 * 2**-24 * extent, with
         # extent bounding the magnitudes involved; flag points within 4x that of an edge
         mins = np.array([cfg.rho_min, cfg.phi_min])
@@ -180,17 +180,6 @@ class NetworkImage:
         i_rho = np.floor((rho.astype(np.float64) - cfg.rho_min) / self._interval[0])
         i_phi = np.floor((phi64 - cfg.phi_min) / self._interval[1])
         return (i_rho * cfg.phi_bins + i_phi).astype(np.intp)
-
-
-def _float32_bound(bound: float, lower: bool) -> np.float32:
-    """The float32 b32 with ``v >= b32 <=> v >= bound`` (lower) or ``v <= b32 <=> v <= bound``
-    for every float32 v."""
-    b32 = np.float32(bound)
-    if lower and float(b32) < bound:
-        return np.nextafter(b32, np.float32(np.inf))
-    if not lower and float(b32) > bound:
-        return np.nextafter(b32, np.float32(-np.inf))
-    return b32
 
 
 @dataclass

@@ -86,8 +86,9 @@ class _Pending:
     """What the window keeps for a scan until its motion channels are complete."""
 
     scan: Scan
-    finite_idx: np.ndarray
-    proj: PolarProjection
+    point_idx: np.ndarray      # the scan's in-grid points (indices into the scan)
+    sel: np.ndarray            # the same points as indices into the finite points
+    proj: PolarProjection      # of those points
     timings_ms: dict[str, float] = field(default_factory=dict)
 
 
@@ -144,13 +145,17 @@ class Segmenter:
             raise PoseError(f"scan at stamp {scan.stamp_ns} ns has no pose")
         results = self._check_time(scan.stamp_ns, stale_before_ns)
         t0 = time.perf_counter()
-        finite_idx = np.flatnonzero(scan.finite)
-        xyz = scan.xyz[finite_idx]
+        finite = scan.finite
+        all_finite = bool(finite.all())
+        finite_idx = None if all_finite else np.flatnonzero(finite)
+        xyz = scan.xyz if all_finite else scan.xyz[finite_idx]
         intensity = None
         if scan.intensity is not None:
-            intensity, bad = clean_intensity(scan.intensity[finite_idx])
+            intensity, bad = clean_intensity(scan.intensity if all_finite
+                                             else scan.intensity[finite_idx])
             self.bad_intensity += bad
-        pending = _Pending(scan, finite_idx, self.grid.project(xyz, intensity))
+        sel, proj = self.grid.project_in_grid(xyz, intensity)
+        pending = _Pending(scan, sel if finite_idx is None else finite_idx[sel], sel, proj)
         t1 = time.perf_counter()
         outputs = self.window.push(xyz, scan.pose, token=pending)
         t2 = time.perf_counter()
@@ -188,8 +193,9 @@ class Segmenter:
         xyz = np.stack([rho * np.cos(phi), rho * np.sin(phi), rng.uniform(-1.5, 1.0, n)], 1)
         scan = Scan(xyz=xyz.astype(np.float32), stamp_ns=0)
         channels = np.zeros((n, self.cfg.motion.channels), dtype=np.float32)
+        sel, proj = self.grid.project_in_grid(scan.xyz)
         for _ in range(runs):
-            self._infer(_Pending(scan, np.arange(n), self.grid.project(scan.xyz)), channels)
+            self._infer(_Pending(scan, sel, sel, proj), channels)
 
     def _check_time(self, stamp_ns: int, stale_before_ns: int | None) -> list[Result]:
         jump = self.is_time_jump(stamp_ns)
@@ -211,14 +217,12 @@ class Segmenter:
 
     def _infer(self, pending: _Pending, channels: np.ndarray) -> Result:
         t0 = time.perf_counter()
-        scan, proj = pending.scan, pending.proj
+        scan, proj, point_idx = pending.scan, pending.proj, pending.point_idx
         label = np.full(len(scan), LABEL_UNKNOWN, dtype=np.uint8)
         moving_prob = np.full(len(scan), np.nan, dtype=np.float32)
-        sel = np.flatnonzero(proj.in_grid)
-        if len(sel):
-            point_idx = pending.finite_idx[sel]
-            pred, prob = self.predictor.predict(_subset(proj, sel), scan.xyz[point_idx],
-                                                channels[sel])
+        in_grid = channels if len(pending.sel) == len(channels) else channels[pending.sel]
+        if len(point_idx):
+            pred, prob = self.predictor.predict(proj, scan.xyz[point_idx], in_grid)
             unscored = ~np.isfinite(prob)
             if unscored.any():  # never a 0/1 label without a probability
                 pred = np.where(unscored, LABEL_UNKNOWN, pred).astype(np.uint8)
@@ -227,23 +231,15 @@ class Segmenter:
         timings = dict(pending.timings_ms)
         timings["network"] = (time.perf_counter() - t0) * 1e3
         timings["total"] = sum(timings.values())
-        image = self._motion_image(proj, sel, channels) if self.motion_bev else None
+        image = self._motion_image(proj, in_grid) if self.motion_bev else None
         return Result(scan=scan, label=label, moving_prob=moving_prob, timings_ms=timings,
                       motion_bev=image)
 
-    def _motion_image(self, proj: PolarProjection, sel: np.ndarray,
-                      channels: np.ndarray) -> np.ndarray:
+    def _motion_image(self, proj: PolarProjection, channels: np.ndarray) -> np.ndarray:
         """Max motion channel per BEV column of the network grid (what the motion encoder sees,
-        reduced over channels), float32 [rho_bins, phi_bins]."""
+        reduced over channels) from the in-grid points, float32 [rho_bins, phi_bins]."""
         grid = self.cfg.grid
         image = np.zeros(grid.rho_bins * grid.phi_bins, dtype=np.float32)
-        if len(sel) and channels.shape[1]:
-            np.maximum.at(image, proj.cell_key[sel], channels[sel].max(axis=1))
+        if len(channels) and channels.shape[1]:
+            np.maximum.at(image, proj.cell_key, channels.max(axis=1))
         return image.reshape(grid.rho_bins, grid.phi_bins)
-
-
-def _subset(proj: PolarProjection, sel: np.ndarray) -> PolarProjection:
-    if len(sel) == len(proj.in_grid):
-        return proj
-    return PolarProjection(proj.index[sel], proj.features[sel], proj.in_grid[sel],
-                           proj.cell_key[sel], proj.voxel_key[sel])
