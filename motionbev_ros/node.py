@@ -1,10 +1,10 @@
 """motionbev_node: online moving-object segmentation of a PointCloud2 stream.
 
-A thin rclpy adapter over :class:`motionbev_core.segmenter.Segmenter`. Callbacks only enqueue;
-one worker thread decodes, pairs each cloud with a pose (odometry interpolated at the cloud
-stamp, or KISS-ICP), runs the Segmenter and publishes. Every output copies the header of the
-scan it labels: in delayed mode that is the scan N-1 frames back, and the last N-1 scans of a
-stream are never published (there is no later scan to complete them).
+A thin rclpy adapter over the core's :class:`~motionbev_core.stream.StreamRunner`. Callbacks
+only enqueue; one worker thread pushes each cloud through the runner (decode; pose: odometry
+interpolated at the cloud stamp, or KISS-ICP; Segmenter) and publishes. Every output copies the
+header of the scan it labels: in delayed mode that is the scan N-1 frames back, and the last N-1
+scans of a stream are never published (there is no later scan to complete them).
 
 Topics (relative to the node namespace): in ``points`` (PointCloud2), ``odom`` (Odometry, with
 pose_source=odometry); out ``~/labeled``, ``~/moving``, ``~/static`` (PointCloud2),
@@ -17,6 +17,7 @@ import sys
 import threading
 import time
 from collections import deque
+from functools import partial
 from typing import Any
 
 import numpy as np
@@ -29,20 +30,25 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import Image, PointCloud2
 
-from motionbev_core.errors import MotionBEVError, PoseUnavailable
+from motionbev_core.errors import MotionBEVError
 from motionbev_core.io.pointcloud2 import to_scan
 from motionbev_core.outputs import result_clouds
-from motionbev_core.scan import Result, Scan
+from motionbev_core.poses.source import OdometryPoses
+from motionbev_core.scan import Result
 from motionbev_core.segmenter import Segmenter
+from motionbev_core.stream import BAD_INPUT, EMPTY_SCAN, NO_POSE, RESTART, StreamEvent, StreamRunner
 from motionbev_ros.cloud_factory import byte_array, rclpy_cloud
 from motionbev_ros.diagnostics import NodeStats, ThrottledLog, diagnostic_array
-from motionbev_ros.params import PARAM_FIELDS, build_config, declare, lidar_to_base_matrix
-from motionbev_ros.pose_input import KissIcpPoses, OdometryPoses, odometry_msg
+from motionbev_ros.params import PARAM_FIELDS, build_config, declare
+from motionbev_ros.pose_input import node_pose_source, odometry_msg
 from motionbev_ros.qos import diagnostics_qos, odom_qos, output_qos, points_qos
 
 NODE_NAME = "motionbev"
 EXIT_STARTUP_ERROR = 2
 WORKER_JOIN_S = 10.0
+# The diagnostics counter of each StreamEvent kind.
+EVENT_COUNTERS = {BAD_INPUT: "bad_messages", EMPTY_SCAN: "empty_scans", NO_POSE: "pose_failures",
+                  RESTART: "window_resets"}
 
 
 class LatestQueue:
@@ -91,12 +97,8 @@ class MotionBEVNode(Node):
         self._log = ThrottledLog(self.get_logger(), active=self.context.ok)
         self._queue = LatestQueue(p.queue_depth)
         self._stop = threading.Event()
-        self._odometry: OdometryPoses | None = None
-        self._kiss: KissIcpPoses | None = None
-        if p.pose_source == "odometry":
-            self._odometry = OdometryPoses(lidar_to_base_matrix(p), p.pose_tolerance_s)
-        else:
-            self._kiss = KissIcpPoses(self.segmenter.cfg.model.num_threads)
+        self._poses = node_pose_source(p, self.segmenter.cfg.model.num_threads)
+        self._runner = StreamRunner(self.segmenter, self._poses, to_scan, self._on_event)
 
         out_qos = output_qos(p.output_depth)
         self._pubs = {name: self.create_publisher(PointCloud2, f"~/{name}", out_qos)
@@ -105,12 +107,12 @@ class MotionBEVNode(Node):
         self._bev_pub = (self.create_publisher(Image, "~/motion_bev", out_qos)
                          if p.publish_motion_bev else None)
         self._odom_pub = (self.create_publisher(Odometry, "~/odometry", out_qos)
-                          if self._kiss is not None else None)
+                          if p.pose_source == "kiss_icp" else None)
         self._diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", diagnostics_qos())
         self.create_subscription(PointCloud2, p.points_topic, self._on_points,
                                  points_qos(p.input_reliability))
-        if self._odometry is not None:
-            self.create_subscription(Odometry, p.odom_topic, self._on_odom,
+        if isinstance(self._poses, OdometryPoses):
+            self.create_subscription(Odometry, p.odom_topic, partial(self._on_odom, self._poses),
                                      odom_qos(p.input_reliability))
         self.create_timer(p.diagnostics_period_s, self._publish_diagnostics)
         self.add_post_set_parameters_callback(self._on_parameters_set)
@@ -132,9 +134,9 @@ class MotionBEVNode(Node):
             self._log.warn("queue", "worker busy: dropped the oldest queued scan (queue_depth "
                            f"{self.params.queue_depth})")
 
-    def _on_odom(self, msg: Odometry) -> None:
+    def _on_odom(self, poses: OdometryPoses, msg: Odometry) -> None:
         try:
-            restarted = self._odometry.add(msg)
+            restarted = poses.add_msg(msg)
         except MotionBEVError as exc:
             self.stats.count("bad_odometry")
             self._log.warn("odom", f"ignored an Odometry message: {exc}")
@@ -146,6 +148,9 @@ class MotionBEVNode(Node):
         for param in parameters:
             if param.name in PARAM_FIELDS:
                 setattr(self.params, param.name, param.value)
+        if isinstance(self._poses, OdometryPoses):
+            self._poses.tolerance_s = self.params.pose_tolerance_s
+            self._poses.wait_s = self.params.pose_wait_s
 
     def _publish_diagnostics(self) -> None:
         seg = self.segmenter
@@ -172,51 +177,26 @@ class MotionBEVNode(Node):
             self.get_logger().fatal(f"worker stopped: {self.stats.worker_error}")
 
     def _process(self, msg: PointCloud2, received: float) -> None:
-        t0 = time.perf_counter()
         try:
-            scan = to_scan(msg)
-            if not scan.finite.any():
-                self.stats.count("empty_scans")
-                what = f"none of its {len(scan)} points is valid" if len(scan) else "no points"
-                self._log.warn("empty", f"skipped the scan at {_stamp_text(msg)}: {what}")
-                return
-            t1 = time.perf_counter()
-            scan.pose = self._pose(msg, scan, received)
-            t2 = time.perf_counter()
-            resets = self.segmenter.resets
-            results = self.segmenter.push(scan)
-        except PoseUnavailable as exc:
-            self.stats.count("pose_failures")
-            self._log.warn("pose", f"dropped the scan at {_stamp_text(msg)}: no pose ({exc})")
-            return
-        except MotionBEVError as exc:
-            self.stats.count("bad_messages")
-            self._log.warn("bad", f"dropped a bad PointCloud2: {exc}")
-            return
+            step = self._runner.push(msg)
         except Exception as exc:  # one failing scan must not stop the node
             self.stats.count("errors")
             self._log.warn("error", f"failed on a scan: {type(exc).__name__}: {exc}")
             return
-        if self.segmenter.resets != resets:
-            self.stats.count("window_resets")
-            self._log.warn("reset", "scan stamp went back or jumped by more than "
-                           f"{self.segmenter.cfg.motion.max_gap_s} s: motion window restarted")
-        stages = {"decode": (t1 - t0) * 1e3, "pose": (t2 - t1) * 1e3}
-        for result in results:
-            self._publish(result, scan.stamp_ns, received, stages)
+        scan = step.scan
+        if scan is None:
+            return
+        if self._odom_pub is not None:
+            self._odom_pub.publish(odometry_msg(scan.pose, msg.header, "odom", scan.frame_id))
+        for result in step.results:
+            self._publish(result, scan.stamp_ns, received)
 
-    def _pose(self, msg: PointCloud2, scan: Scan, received: float) -> Any:
-        p = self.params
-        if self._odometry is not None:
-            return self._odometry.wait(scan.stamp_ns, p.pose_tolerance_s, received + p.pose_wait_s)
-        if self.segmenter.is_time_jump(scan.stamp_ns):
-            self._kiss.reset()  # the Segmenter restarts its window for the same reason
-        pose = self._kiss.register(scan.xyz, scan.time)
-        self._odom_pub.publish(odometry_msg(pose, msg.header, "odom", scan.frame_id))
-        return pose
+    def _on_event(self, event: StreamEvent) -> None:
+        """A scan skipped by the runner, or a restart: count it and warn (throttled)."""
+        self.stats.count(EVENT_COUNTERS[event.kind])
+        self._log.warn(event.kind, event.text)
 
-    def _publish(self, result: Result, newest_stamp_ns: int, received: float,
-                 stages: dict[str, float]) -> None:
+    def _publish(self, result: Result, newest_stamp_ns: int, received: float) -> None:
         t0 = time.perf_counter()
         scan = result.scan
         clouds = result_clouds(result, rclpy_cloud, self.params.static_includes_out_of_range,
@@ -225,7 +205,7 @@ class MotionBEVNode(Node):
             self._pubs[name].publish(cloud)
         if self._bev_pub is not None:
             self._bev_pub.publish(motion_image_msg(result.motion_bev, scan.header))
-        timings = {**result.timings_ms, **stages, "publish": (time.perf_counter() - t0) * 1e3}
+        timings = {**result.timings_ms, "publish": (time.perf_counter() - t0) * 1e3}
         self.stats.record_output(timings, (time.monotonic() - received) * 1e3,
                                  (newest_stamp_ns - scan.stamp_ns) * 1e-9)
 
@@ -235,8 +215,8 @@ class MotionBEVNode(Node):
         """Stop the worker (the scan in progress finishes; queued ones are discarded)."""
         self._stop.set()
         self._queue.wake()
-        if self._odometry is not None:
-            self._odometry.close()
+        if isinstance(self._poses, OdometryPoses):
+            self._poses.close()
         self._worker.join(WORKER_JOIN_S)
 
 
@@ -246,10 +226,6 @@ def motion_image_msg(image: np.ndarray, header: Any) -> Image:
                 is_bigendian=False, step=image.shape[1] * 4)
     msg.data = byte_array(image.astype("<f4", copy=False))
     return msg
-
-
-def _stamp_text(msg: Any) -> str:
-    return f"{msg.header.stamp.sec}.{msg.header.stamp.nanosec:09d}"
 
 
 def _startup_error(text: str) -> int:

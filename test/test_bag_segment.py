@@ -13,8 +13,12 @@ from helpers.bags import (
     KINDS,
     NAN_EVERY,
     ODOM_TOPIC,
+    POINTCLOUD2,
     RECEIVE_DELAY_NS,
     TF_STATIC_TOPIC,
+    Planned,
+    cloud_msg,
+    cloud_records,
     list_messages,
     make_bag,
     plan_messages,
@@ -36,9 +40,9 @@ from motionbev_core.outputs import MOS_ODOM_TOPIC, MOS_TOPICS
 from motionbev_core.scan import Scan
 from motionbev_core.segmenter import Segmenter
 from motionbev_core.tools.bag import (
+    BagOdometryPoses,
     BagSegmentJob,
     BagSummary,
-    OdometryPoses,
     select_cloud_topic,
     select_pose_topic,
 )
@@ -199,6 +203,28 @@ def test_no_delay_and_kiss_icp(tmp_path, frames, model_files):
     assert 2 * np.arcsin(last.z) == pytest.approx(0.03, abs=0.02)
 
 
+def test_a_stamp_going_back_restarts_kiss_icp_as_in_the_node(tmp_path, frames, model_files):
+    """A looping recording: after 4 scans the stamps go back to those of scans 0..2 (with the
+    clouds of scans 4..6). KISS-ICP must restart with the window, so that the first scan after
+    the jump defines its world frame again (pose exactly identity), as in the node."""
+    store = store_for("mcap")
+    plan = plan_messages(store, frames[:4], odom=False, chatter=False)
+    last = plan[-1].timestamp
+    for k in range(3):
+        msg = cloud_msg(store, cloud_records(frames[4 + k]), frames[k].scan.stamp_ns)
+        plan.append(Planned(CLOUD_TOPIC, POINTCLOUD2, last + (k + 1) * 100_000_000, msg))
+    src = write_bag(tmp_path, "mcap", plan)
+    summary = _job(src, tmp_path / "out", model_files, mode="no_delay", kiss_icp=True).run()
+    assert (summary.frames_in, summary.frames_out, summary.segmenter_resets) == (7, 7, 1)
+    odom = _messages(tmp_path / "out", MOS_ODOM_TOPIC)
+    assert len(odom) == 7
+    first = [m.pose.pose for t, m in odom if t == frames[0].scan.stamp_ns]
+    assert len(first) == 2  # scan 0, and the first scan after the jump
+    for pose in first:  # both define KISS-ICP's world frame: exactly the identity
+        p, q = pose.position, pose.orientation
+        assert (p.x, p.y, p.z, q.x, q.y, q.z, q.w) == (0, 0, 0, 0, 0, 0, 1)
+
+
 def test_failure_midway_leaves_no_output(tmp_path, frames, model_files, monkeypatch):
     src = make_bag(tmp_path, "mcap", frames[:4])
     calls = []
@@ -238,7 +264,7 @@ def test_odometry_child_frame_is_moved_to_the_cloud_frame(tmp_path, frames, with
     src = make_bag(tmp_path, "mcap", frames[:3], odom_child="base_link", chatter=with_tf)
     summary = BagSummary(src, tmp_path / "out")
     with BagReader(src) as reader:
-        poses = OdometryPoses(reader, ODOM_TOPIC, summary, tolerance_s=0.02, max_gap_s=0.5)
+        poses = BagOdometryPoses(reader, ODOM_TOPIC, summary, tolerance_s=0.02, max_gap_s=0.5)
     scan = frames[1].scan
     got = poses.pose(Scan(xyz=scan.xyz, stamp_ns=scan.stamp_ns, frame_id=CLOUD_FRAME))
     extrinsic = pose_from_xyzrpy(0.5, 0.0, 1.0, 0.0, 0.0, 0.0) if with_tf else np.eye(4)

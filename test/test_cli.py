@@ -58,6 +58,24 @@ def test_kitti_writes_one_prediction_per_scan_and_scores_it(sim, model, tmp_path
     assert "semantic-kitti-api" in invoke("eval", "--gt", sim, "--pred", tmp_path)
 
 
+def test_kitti_with_kiss_icp_poses(sim, model, tmp_path, monkeypatch):
+    """--poses kiss-icp: the node's KISS-ICP pose source instead of poses.txt (the default)."""
+    from motionbev_core.poses.source import KissIcpPoses
+
+    registered = []
+    pose = KissIcpPoses.pose
+    monkeypatch.setattr(KissIcpPoses, "pose",
+                        lambda self, scan: registered.append(scan.stamp_ns) or pose(self, scan))
+    out = invoke("kitti", sim, "--out", tmp_path, "--model", model, "--poses", "kiss-icp")
+    assert "poses kiss-icp" in out and "moving IoU" in out
+    seq = KittiSequence(sim)
+    assert registered == [int(s) for s in seq.stamps_ns]
+    for i, name in enumerate(seq.frame_ids()):
+        assert len(read_predictions(tmp_path, "00", name)) == len(seq.frame(i).points)
+    assert "poses gt" in invoke("kitti", sim, "--out", tmp_path / "gt", "--model", model)
+    assert len(registered) == len(seq)  # the default is the ground truth
+
+
 def test_baseline_and_eval_agree_on_frame_count(sim, tmp_path):
     invoke("baseline", sim, "--out", tmp_path)
     assert "10 frames" in invoke("eval", "--gt", sim, "--pred", tmp_path)

@@ -70,28 +70,28 @@ def test_cli_runs_the_single_labelled_frame(tmp_path: Path):
 def test_kitti_tool_takes_kiss_icp_poses():
     """``motionbev kitti --poses kiss-icp``: the Segmenter sees KISS-ICP poses, not poses.txt
     (on KITTI 00 frames 0-9 the scans move ~0.7-0.8 m a frame by ICP, poses.txt says 0.86)."""
+    from motionbev_core.baseline import baseline_segmenter
+    from motionbev_core.config import load_preset
     from motionbev_core.io.semantickitti import KittiSequence
-    from motionbev_core.tools.run import segment_sequence
+    from motionbev_core.tools.run import kitti_pose_source, segment_sequence
 
     seq_dir = default_data_root() / "semantickitti-seq00-frames000-009" / "sequences" / "00"
     if not seq_dir.is_dir():
         pytest.skip("shared/data is absent")
 
-    class Recorder:
-        poses: list[np.ndarray] = []
+    seg = baseline_segmenter(load_preset("hdl64"))
+    poses: list[np.ndarray] = []
+    push = seg.push
 
-        def push(self, scan):
-            self.poses.append(scan.pose)
-            return []
+    def record(scan):
+        poses.append(scan.pose)
+        return push(scan)
 
-        def flush(self):
-            return []
-
+    seg.push = record
     seq = KittiSequence(seq_dir)
-    rec = Recorder()
-    segment_sequence(seq, rec, kiss_icp=True)
-    steps = np.linalg.norm(np.diff([p[:3, 3] for p in rec.poses], axis=0), axis=1)
+    segment_sequence(seq, seg, poses=kitti_pose_source("kiss-icp"))
+    steps = np.linalg.norm(np.diff([p[:3, 3] for p in poses], axis=0), axis=1)
     given = np.linalg.norm(np.diff(seq.poses[:, :3, 3], axis=0), axis=1)
-    assert np.allclose(rec.poses[0], np.eye(4)) and len(rec.poses) == 10
+    assert np.allclose(poses[0], np.eye(4)) and len(poses) == 10
     assert np.all((steps > 0.55) & (steps < 0.9)) and np.all(np.abs(given - 0.86) < 0.03)
     assert np.abs(steps - given).max() > 0.03

@@ -110,28 +110,28 @@ def evaluate(gt: Annotated[list[Path], typer.Option(help="sequence folder with l
     console.print(rows_table(f"{names} vs {pred}: {report.n_frames} frames", report.to_rows()))
 
 
-Poses = Annotated[Literal["given", "kiss-icp"], typer.Option(
-    help="given: the sequence's poses.txt; kiss-icp: KISS-ICP on the scans (as the node's "
-         "pose_source kiss_icp)")]
+Poses = Annotated[Literal["gt", "kiss-icp"], typer.Option(
+    help="gt: the sequence's poses.txt; kiss-icp: KISS-ICP on the scans (the pose source of the "
+         "node's pose_source kiss_icp and of motionbev bag --kiss-icp)")]
 
 
 def _segment_kitti(seq_dir: Path, out: Path, build: Callable[[], Segmenter], title: str,
-                   force: bool, poses: str = "given") -> None:
+                   force: bool, poses: str = "gt") -> None:
     """Shared body of ``kitti`` and ``baseline``: segment, write predictions, print IoU."""
     from motionbev_core.evaluate import MosConfusion
     from motionbev_core.io.semantickitti import KittiSequence, prediction_folder
-    from motionbev_core.tools.run import segment_sequence
+    from motionbev_core.tools.run import kitti_pose_source, segment_sequence
 
     with one_line_errors(), shown_warnings():
         seq = KittiSequence(seq_dir)
         with prediction_folder(out, seq.name, overwrite=force) as pred_root:
             seg = build()
+            source = kitti_pose_source(poses, seg.cfg.model.num_threads)
             confusion = MosConfusion() if seq.has_labels else None
             with progress(f"segmenting {seq.name}") as on_progress:
-                stage_ms = segment_sequence(seq, seg, pred_root, confusion, on_progress,
-                                            kiss_icp=poses == "kiss-icp")
-    console.print(stage_table(f"{seg.model_name} ({seg.cfg.motion.mode}) ms per frame{title}",
-                              stage_ms))
+                stage_ms = segment_sequence(seq, seg, pred_root, confusion, on_progress, source)
+    console.print(stage_table(f"{seg.model_name} ({seg.cfg.motion.mode}, poses {source.name}) "
+                              f"ms per frame{title}", stage_ms))
     console.print(f"predictions: {out}/sequences/{seq.name}/predictions")
     if seg.bad_intensity:
         warn(f"{seg.bad_intensity} points had a NaN or Inf intensity (fed to the network as 0)")
@@ -146,7 +146,7 @@ def _segment_kitti(seq_dir: Path, out: Path, build: Callable[[], Segmenter], tit
 def kitti(seq_dir: Path,
           out: Annotated[Path, typer.Option(help="predictions root (benchmark layout)")],
           model: ModelOpt = None, mode: Mode = None, preset: Preset = None,
-          config: ConfigOpt = None, force: PredForce = False, poses: Poses = "given") -> None:
+          config: ConfigOpt = None, force: PredForce = False, poses: Poses = "gt") -> None:
     """Segment a SemanticKITTI sequence; write .label predictions; print IoU if labels exist."""
     from motionbev_core.segmenter import Segmenter
 
@@ -158,7 +158,7 @@ def kitti(seq_dir: Path,
 def baseline(seq_dir: Path,
              out: Annotated[Path, typer.Option(help="predictions root (benchmark layout)")],
              mode: Mode = None, preset: Preset = None, config: ConfigOpt = None,
-             force: PredForce = False, poses: Poses = "given") -> None:
+             force: PredForce = False, poses: Poses = "gt") -> None:
     """The geometric baseline (motion thresholds + connected components, no network)."""
     from motionbev_core.baseline import baseline_segmenter
 

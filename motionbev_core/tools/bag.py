@@ -14,7 +14,9 @@ Each is stamped with the scan's own header stamp, as bag time and header. Poses 
 odometry topic (nav_msgs/Odometry or geometry_msgs/PoseStamped, interpolated at the cloud stamp
 by :class:`PoseInterpolator`; the odometry child frame is moved to the cloud frame with
 ``/tf_static`` when the two differ) or from in-process KISS-ICP (deskewed with the per-point time
-field when there is one). A frame that cannot be decoded or has no pose is counted, never fatal.
+field when there is one). Scans go through the core's :class:`~motionbev_core.stream.StreamRunner`
+as in the node: a frame that cannot be decoded, has no valid point or has no pose is counted,
+never fatal, and a stamp going back or jumping restarts the motion window and KISS-ICP.
 """
 
 from __future__ import annotations
@@ -24,12 +26,11 @@ from collections import Counter, deque
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Protocol
 
 import numpy as np
 
 from motionbev_core.config import MotionBEVConfig
-from motionbev_core.errors import BagError, CloudFormatError, PoseError, PoseUnavailable, ScanError
+from motionbev_core.errors import BagError, PoseError
 from motionbev_core.io.bag_messages import (
     ODOMETRY,
     POINTCLOUD2,
@@ -46,10 +47,11 @@ from motionbev_core.io.bag_writer import (
 )
 from motionbev_core.io.pointcloud2 import rosbags_factory, to_scan
 from motionbev_core.outputs import MOS_ODOM_TOPIC, MOS_TOPICS, result_clouds
-from motionbev_core.poses.interpolate import PoseInterpolator, pose_from_msg
-from motionbev_core.poses.kiss_icp import KissIcpOdometry
+from motionbev_core.poses.interpolate import PoseInterpolator
+from motionbev_core.poses.source import KissIcpPoses, OdometryPoses, PoseSource
 from motionbev_core.scan import LABEL_MOVING, LABEL_UNKNOWN, Result, Scan, check_pose
 from motionbev_core.segmenter import Segmenter
+from motionbev_core.stream import BAD_INPUT, EMPTY_SCAN, NO_POSE, StreamEvent, StreamRunner
 from motionbev_core.transforms import pose_from_odometry_fields
 
 KISS_ODOM_FRAME = "odom"
@@ -98,13 +100,19 @@ class BagSummary:
     def add_time(self, stage: str, ms: float) -> None:
         self.stage_ms.setdefault(stage, []).append(ms)
 
-    def count_problem(self, kind: str, exc: Exception) -> None:
+    def count_problem(self, event: StreamEvent) -> None:
         """Count a frame that produced no output; keep its reason (numbers stripped)."""
-        if kind == "no pose":
+        if event.kind not in _REASONS:
+            return  # a restart: counted by the Segmenter (segmenter_resets)
+        if event.kind == NO_POSE:
             self.dropped_no_pose += 1
         else:
             self.failed += 1
-        self.reasons[f"{kind}: {_generic(str(exc))}"] += 1
+        why = event.text if event.error is None else str(event.error)
+        self.reasons[f"{_REASONS[event.kind]}: {_generic(why)}"] += 1
+
+
+_REASONS = {NO_POSE: "no pose", BAD_INPUT: "bad cloud", EMPTY_SCAN: "empty cloud"}
 
 
 def _generic(text: str) -> str:
@@ -155,14 +163,6 @@ def _listing(names: list[str]) -> str:
 # ---------------------------------------------------------------- pose sources
 
 
-class PoseSource(Protocol):
-    name: str
-
-    def pose(self, scan: Scan) -> np.ndarray:
-        """T_world_sensor of ``scan``; PoseUnavailable, PoseError or ScanError if none."""
-        ...
-
-
 def static_transforms(reader: BagReader) -> dict[str, list[tuple[str, np.ndarray]]]:
     """Edges of the /tf_static tree in both directions: frame -> [(other, T_frame_other)]."""
     edges: dict[str, list[tuple[str, np.ndarray]]] = {}
@@ -202,22 +202,23 @@ def _frame(name: str) -> str:
     return str(name).lstrip("/")
 
 
-class OdometryPoses:
-    """Poses of an odometry topic, all read up front, interpolated at each cloud stamp."""
+class BagOdometryPoses(OdometryPoses):
+    """The poses of an odometry topic, all read up front, interpolated at each cloud stamp; the
+    odometry child frame is moved to the cloud frame through /tf_static."""
 
     def __init__(self, reader: BagReader, topic: str, summary: BagSummary,
                  tolerance_s: float, max_gap_s: float) -> None:
-        self.name = f"odometry {topic}"
+        super().__init__(PoseInterpolator(max_age_s=_KEEP_ALL_S, max_gap_s=max_gap_s,
+                                          tolerance_s=tolerance_s, max_backwards_s=_KEEP_ALL_S),
+                         name=f"odometry {topic}")
         self.summary = summary
         self._edges = static_transforms(reader)
-        self._interp = PoseInterpolator(max_age_s=_KEEP_ALL_S, max_gap_s=max_gap_s,
-                                        tolerance_s=tolerance_s, max_backwards_s=_KEEP_ALL_S)
         self._child = ""
         rejected = 0
         for msg in reader.messages([topic]):
             odom = reader.deserialize(msg.data, msg.source.msgtype)
             try:
-                self._interp.add(*pose_from_msg(odom))
+                self.add_msg(odom)
             except PoseError:
                 rejected += 1
                 continue
@@ -225,15 +226,15 @@ class OdometryPoses:
         if rejected:
             summary.warnings.append(f"{rejected} odometry messages on {topic} had an invalid pose "
                                     "and were ignored")
-        if not len(self._interp):
+        if not len(self.interpolator):
             raise BagError(f"{reader.path}: odometry topic {topic} has no valid pose")
         self._extrinsic_for: str | None = None
 
     def pose(self, scan: Scan) -> np.ndarray:
         if self._extrinsic_for != scan.frame_id:
             self._extrinsic_for = scan.frame_id
-            self._interp.base_to_sensor = self._extrinsic(_frame(scan.frame_id))
-        return self._interp.at(scan.stamp_ns)
+            self.interpolator.base_to_sensor = self._extrinsic(_frame(scan.frame_id))
+        return super().pose(scan)
 
     def _extrinsic(self, sensor: str) -> np.ndarray | None:
         """T_child_sensor from /tf_static when the odometry child is not the cloud frame."""
@@ -246,21 +247,6 @@ class OdometryPoses:
                 "/tf_static does not connect them: the odometry pose is used as the sensor pose")
             return None
         return check_pose(chain)
-
-
-class KissIcpPoses:
-    """In-process KISS-ICP, deskewed with the cloud's per-point time field when present."""
-
-    name = "kiss-icp"
-
-    def __init__(self, num_threads: int = 0) -> None:
-        self._icp = KissIcpOdometry(max_threads=num_threads)
-
-    def pose(self, scan: Scan) -> np.ndarray:
-        return self._icp.register(scan.xyz, scan.time)
-
-
-# ---------------------------------------------------------------- output clouds
 
 
 # ---------------------------------------------------------------- the job
@@ -320,7 +306,8 @@ class BagSegmentJob:
         if self.kiss_icp:
             return KissIcpPoses(self.cfg.model.num_threads)
         topic = select_pose_topic(reader, self.odom_topic)
-        return OdometryPoses(reader, topic, summary, self.pose_tolerance_s, self.pose_max_gap_s)
+        return BagOdometryPoses(reader, topic, summary, self.pose_tolerance_s,
+                                self.pose_max_gap_s)
 
     def _custom_data(self, summary: BagSummary) -> dict[str, str]:
         return {"motionbev.cloud_topic": summary.cloud_topic, "motionbev.model": summary.model,
@@ -334,8 +321,9 @@ class _Run:
                  segmenter: Segmenter, poses: PoseSource, summary: BagSummary,
                  progress: Progress | None) -> None:
         self.job, self.reader, self.writer = job, reader, writer
-        self.segmenter, self.poses, self.summary = segmenter, poses, summary
+        self.summary = summary
         self.progress = progress
+        self.stream = StreamRunner(segmenter, poses, self._decode, summary.count_problem)
         self.store = jazzy_typestore()
         self.factory = rosbags_factory(self.store)
         self.copies = copy_connections(reader, writer)
@@ -357,31 +345,20 @@ class _Run:
                 self._frame(msg)
                 if self.progress is not None:
                     self.progress(self.summary.frames_in, self.total)
-        self._write(self.segmenter.flush())
+        self._write(self.stream.flush())
+
+    def _decode(self, msg: BagMessage) -> Scan:
+        return to_scan(self.reader.deserialize(msg.data, POINTCLOUD2))
 
     def _frame(self, msg: BagMessage) -> None:
-        summary = self.summary
-        summary.frames_in += 1
-        t0 = time.perf_counter()
-        try:
-            scan = to_scan(self.reader.deserialize(msg.data, POINTCLOUD2))
-        except (BagError, CloudFormatError, ScanError) as exc:
-            summary.count_problem("bad cloud", exc)
-            return
-        t1 = time.perf_counter()
-        try:
-            scan.pose = check_pose(self.poses.pose(scan))
-        except (PoseUnavailable, PoseError, ScanError) as exc:
-            summary.count_problem("no pose", exc)
-            return
-        t2 = time.perf_counter()
-        summary.add_time("decode", (t1 - t0) * 1e3)
-        summary.add_time("pose", (t2 - t1) * 1e3)
-        if self.odom is not None:
+        self.summary.frames_in += 1
+        step = self.stream.push(msg)
+        if step.scan is not None and self.odom is not None:
+            scan = step.scan
             odom = odometry_msg(self.store, scan.stamp_ns, scan.pose, KISS_ODOM_FRAME,
                                 scan.frame_id)
             self.writer.write(self.odom, scan.stamp_ns, self.store.serialize_cdr(odom, ODOMETRY))
-        self._write(self.segmenter.push(scan))
+        self._write(step.results)
 
     def _write(self, results: list[Result]) -> None:
         summary = self.summary

@@ -2,50 +2,59 @@
 
 from __future__ import annotations
 
-from collections import deque
 from collections.abc import Callable
 from pathlib import Path
 
-import numpy as np
-
+from motionbev_core.errors import ConfigError
 from motionbev_core.evaluate import MosConfusion
-from motionbev_core.io.semantickitti import KittiSequence, write_predictions
-from motionbev_core.poses.kiss_icp import KissIcpOdometry
-from motionbev_core.scan import Result
+from motionbev_core.io.semantickitti import KittiFrame, KittiSequence, write_predictions
+from motionbev_core.poses.source import GroundTruthPoses, KissIcpPoses, PoseSource
+from motionbev_core.scan import Result, Scan
 from motionbev_core.segmenter import Segmenter
+from motionbev_core.stream import StreamRunner
+
+POSE_SOURCES = ("gt", "kiss-icp")
+
+
+def kitti_pose_source(name: str, num_threads: int = 0) -> PoseSource:
+    """``gt``: the sequence's poses.txt; ``kiss-icp``: KISS-ICP, as in the node and bag tool."""
+    if name == "gt":
+        return GroundTruthPoses()
+    if name == "kiss-icp":
+        return KissIcpPoses(num_threads)
+    raise ConfigError(f"pose source {name!r} is not one of {', '.join(POSE_SOURCES)}")
 
 
 def segment_sequence(seq: KittiSequence, segmenter: Segmenter, pred_root: Path | None = None,
                      confusion: MosConfusion | None = None,
                      on_frame: Callable[[int, int], None] | None = None,
-                     kiss_icp: bool = False) -> dict[str, list[float]]:
-    """Push every frame, flush, write/score each result; return ms per stage per frame.
-
-    Results come back in input order, so a FIFO pairs each with its frame's name and labels.
-    ``kiss_icp``: poses from KISS-ICP on the scans (the node's ``pose_source: kiss_icp``)
-    instead of the sequence's poses.txt.
-    """
+                     poses: PoseSource | None = None) -> dict[str, list[float]]:
+    """Push every frame through the stream runner (poses: ground truth unless given), write and
+    score each result; return ms per stage per labelled frame ("decode" reads the files)."""
     stage_ms: dict[str, list[float]] = {}
-    pending: deque[tuple[str, np.ndarray | None]] = deque()
 
     def consume(results: list[Result]) -> None:
         for result in results:
-            name, labels = pending.popleft()
+            frame: KittiFrame = result.scan.header
             if pred_root is not None:
-                write_predictions(pred_root, seq.name, name, result.label)
-            if confusion is not None and labels is not None:
-                confusion.add(labels, result.label, result.scan.xyz, where=f"{seq.name}/{name}")
+                write_predictions(pred_root, seq.name, frame.name, result.label)
+            if confusion is not None and frame.labels is not None:
+                confusion.add(frame.labels, result.label, result.scan.xyz,
+                              where=f"{seq.name}/{frame.name}")
             for stage, ms in result.timings_ms.items():
                 stage_ms.setdefault(stage, []).append(ms)
 
-    odom = KissIcpOdometry() if kiss_icp else None
-    for frame in seq:
-        pending.append((frame.name, frame.labels))
-        scan = frame.to_scan()
-        if odom is not None:
-            scan.pose = odom.register(scan.xyz[scan.finite])
-        consume(segmenter.push(scan))
+    runner = StreamRunner(segmenter, poses or GroundTruthPoses(), lambda i: _scan(seq.frame(i)))
+    for i in range(len(seq)):
+        consume(runner.push(i).results)
         if on_frame is not None:
-            on_frame(frame.index + 1, len(seq))
-    consume(segmenter.flush())
+            on_frame(i + 1, len(seq))
+    consume(runner.flush())
     return stage_ms
+
+
+def _scan(frame: KittiFrame) -> Scan:
+    """The frame's Scan; its header is the frame (name and labels, for the result)."""
+    scan = frame.to_scan()
+    scan.header = frame
+    return scan

@@ -1,0 +1,134 @@
+"""The stream runner: decode -> pose -> Segmenter, one scan at a time, for every front end.
+
+The node, the bag tool and the KITTI tool each feed their own inputs to one
+:class:`StreamRunner` and write its results their own way. The runner
+
+- times the decode and pose stages and adds them (ms) to the ``timings_ms`` of the result of
+  the same scan, in front of the Segmenter's stages;
+- skips a scan that cannot be decoded, has no valid point or has no pose, counts it and reports
+  it (one line) instead of failing the stream;
+- restarts on a time jump (:func:`motionbev_core.motion.is_time_jump`: a stamp going back or
+  a gap above ``motion.max_gap_s``): the Segmenter finishes and restarts its window and the pose
+  source is reset before it poses the new scan (KISS-ICP starts a new map).
+
+Errors of the Segmenter itself are not caught: they are bugs, or fatal for the front end.
+"""
+
+from __future__ import annotations
+
+import logging
+from collections import Counter
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from time import perf_counter
+from typing import Generic, TypeVar
+
+from motionbev_core.errors import MotionBEVError, PoseError, PoseUnavailable, ScanError
+from motionbev_core.poses.source import PoseSource
+from motionbev_core.scan import Result, Scan, check_pose
+from motionbev_core.segmenter import Segmenter
+from motionbev_core.stamps import split_stamp
+
+BAD_INPUT = "bad_input"
+EMPTY_SCAN = "empty_scan"
+NO_POSE = "no_pose"
+RESTART = "restart"
+EVENTS = (BAD_INPUT, EMPTY_SCAN, NO_POSE, RESTART)
+
+_log = logging.getLogger(__name__)
+
+M = TypeVar("M")
+
+
+@dataclass(frozen=True)
+class StreamEvent:
+    """Something the runner reports: a skipped scan (the first three kinds) or a restart."""
+
+    kind: str                       # one of EVENTS
+    text: str                       # one line for a log
+    error: Exception | None = None  # why the scan was skipped
+
+
+@dataclass
+class Step:
+    """What one :meth:`StreamRunner.push` did."""
+
+    scan: Scan | None               # the decoded scan with its pose; None when skipped
+    results: list[Result] = field(default_factory=list)
+    skipped: StreamEvent | None = None
+    restarted: bool = False
+
+
+def log_event(event: StreamEvent) -> None:
+    """The default reporter: a warning on the ``motionbev_core.stream`` logger."""
+    _log.warning(event.text)
+
+
+class StreamRunner(Generic[M]):
+    """Drives one stream of inputs ``M`` (a message, a file index...) through ``decode``,
+    ``poses`` and ``segmenter``; ``report`` gets every :class:`StreamEvent`.
+
+    ``counts`` holds ``frames_in``, ``frames_out`` and one count per event kind.
+    """
+
+    def __init__(self, segmenter: Segmenter, poses: PoseSource, decode: Callable[[M], Scan],
+                 report: Callable[[StreamEvent], None] = log_event) -> None:
+        self.segmenter = segmenter
+        self.poses = poses
+        self.decode = decode
+        self.report = report
+        self.counts: Counter[str] = Counter()
+        self._stages: dict[int, dict[str, float]] = {}  # id(scan) -> its decode / pose ms
+
+    def push(self, item: M) -> Step:
+        """Decode, pose and segment one input; the results that became complete."""
+        self.counts["frames_in"] += 1
+        t0 = perf_counter()
+        try:
+            scan = self.decode(item)
+        except MotionBEVError as exc:
+            return self._skip(BAD_INPUT, f"dropped a bad input scan: {exc}", exc)
+        if not scan.finite.any():
+            what = f"none of its {len(scan)} points is valid" if len(scan) else "no points"
+            return self._skip(EMPTY_SCAN, f"skipped the scan at {_stamp(scan)}: {what}")
+        t1 = perf_counter()
+        seg = self.segmenter
+        if seg.is_time_jump(scan.stamp_ns):
+            self.poses.reset()  # the Segmenter restarts its window for the same reason
+        try:
+            scan.pose = check_pose(self.poses.pose(scan))
+        except (PoseUnavailable, PoseError, ScanError) as exc:
+            return self._skip(NO_POSE, f"dropped the scan at {_stamp(scan)}: no pose ({exc})", exc)
+        t2 = perf_counter()
+        self._stages[id(scan)] = {"decode": (t1 - t0) * 1e3, "pose": (t2 - t1) * 1e3}
+        resets = seg.resets
+        results = seg.push(scan)
+        restarted = seg.resets != resets
+        if restarted:
+            self.counts[RESTART] += 1
+            self.report(StreamEvent(RESTART, "scan stamp went back or jumped by more than "
+                                    f"{seg.cfg.motion.max_gap_s} s: motion window restarted, "
+                                    f"pose source ({self.poses.name}) reset"))
+        return Step(scan, self._finish(results), restarted=restarted)
+
+    def flush(self) -> list[Result]:
+        """End of the stream: the results of every scan still in the window."""
+        return self._finish(self.segmenter.flush())
+
+    def _finish(self, results: list[Result]) -> list[Result]:
+        for result in results:
+            stages = self._stages.pop(id(result.scan), {})
+            result.timings_ms = {**stages, **result.timings_ms}
+        self.counts["frames_out"] += len(results)
+        return results
+
+    def _skip(self, kind: str, text: str, error: Exception | None = None) -> Step:
+        event = StreamEvent(kind, text, error)
+        self.counts[kind] += 1
+        self.report(event)
+        return Step(None, skipped=event)
+
+
+def _stamp(scan: Scan) -> str:
+    sec, nanosec = split_stamp(scan.stamp_ns)
+    return f"{sec}.{nanosec:09d}"
