@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from functools import cached_property
 from typing import Any
 
 import numpy as np
@@ -60,9 +61,10 @@ class Scan:
     def __len__(self) -> int:
         return len(self.xyz)
 
-    @property
+    @cached_property
     def finite(self) -> np.ndarray:
-        """Bool mask [N] of points whose x, y and z are all finite."""
+        """Bool mask [N] of points whose x, y and z are all finite (computed once per scan: the
+        runner, the Segmenter and the output split all use it; do not edit ``xyz`` after)."""
         return np.isfinite(self.xyz).all(axis=1)
 
 

@@ -186,7 +186,7 @@ class MotionBEVNode(Node):
         scan = step.scan
         if scan is None:
             return
-        if self._odom_pub is not None:
+        if self._odom_pub is not None and scan.pose is not None:
             self._odom_pub.publish(odometry_msg(scan.pose, msg.header, "odom", scan.frame_id))
         for result in step.results:
             self._publish(result, scan.stamp_ns, received)

@@ -353,8 +353,8 @@ class _Run:
     def _frame(self, msg: BagMessage) -> None:
         self.summary.frames_in += 1
         step = self.stream.push(msg)
-        if step.scan is not None and self.odom is not None:
-            scan = step.scan
+        scan = step.scan
+        if self.odom is not None and scan is not None and scan.pose is not None:
             odom = odometry_msg(self.store, scan.stamp_ns, scan.pose, KISS_ODOM_FRAME,
                                 scan.frame_id)
             self.writer.write(self.odom, scan.stamp_ns, self.store.serialize_cdr(odom, ODOMETRY))

@@ -44,7 +44,8 @@ def segment_sequence(seq: KittiSequence, segmenter: Segmenter, pred_root: Path |
             for stage, ms in result.timings_ms.items():
                 stage_ms.setdefault(stage, []).append(ms)
 
-    runner = StreamRunner(segmenter, poses or GroundTruthPoses(), lambda i: _scan(seq.frame(i)))
+    runner: StreamRunner[int] = StreamRunner(segmenter, poses or GroundTruthPoses(),
+                                             lambda i: _scan(seq.frame(i)))
     for i in range(len(seq)):
         consume(runner.push(i).results)
         if on_frame is not None:
