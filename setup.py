@@ -28,7 +28,8 @@ setup(
     data_files=[
         ("share/ament_index/resource_index/packages", ["resource/" + PACKAGE]),
         ("share/" + PACKAGE, ["package.xml"]),
-        ("share/" + PACKAGE + "/config", glob("config/*.yaml") + glob("config/*.xml")),
+        ("share/" + PACKAGE + "/config", glob("config/*.yaml") + glob("config/*.xml")
+         + glob("config/*.rviz") + glob("config/*.json")),
         ("share/" + PACKAGE + "/config/sensors", glob("motionbev_core/sensors/*.yaml")),
         ("share/" + PACKAGE + "/launch", glob("launch/*.py")),
     ],

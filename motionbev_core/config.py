@@ -1,7 +1,9 @@
 """One typed configuration for the whole pipeline: grid, motion window, model, sensor.
 
 Loaded from / dumped to YAML. Sensor presets live in ``motionbev_core/sensors/*.yaml``
-(installed with the package; ``config/sensors`` in the repo points at the same files).
+(installed with the package; ``config/sensors`` in the repo points at the same files). A preset
+holds sensor facts only (the ``sensor`` section); the grid a network runs on is the one in its
+model file.
 """
 
 from __future__ import annotations
@@ -145,8 +147,29 @@ class ModelConfig(_Strict):
 
 
 class SensorConfig(_Strict):
+    """Facts about the LiDAR (a preset): field of view, range, typical mounting height.
+
+    They never change the grid, which belongs to the model; :func:`grid_coverage` says how
+    the sensor meets it.
+    """
+
     name: str = "hdl64"
     description: str = ""
+    beams: int | None = None
+    vertical_fov_deg: tuple[float, float] = (-24.8, 2.0)  # lowest, highest beam elevation
+    horizontal_fov_deg: float = 360.0
+    range_m: tuple[float, float] = (1.0, 120.0)           # nearest, farthest return
+    mount_height_m: float = 1.73                         # sensor origin above the ground
+
+    @model_validator(mode="after")
+    def _check(self) -> SensorConfig:
+        lo, hi = self.vertical_fov_deg
+        _require(-90 <= lo < hi <= 90, "sensor.vertical_fov_deg", "must be [low, high] in degrees")
+        _require(0 < self.horizontal_fov_deg <= 360, "sensor.horizontal_fov_deg",
+                 "must be in (0, 360]")
+        _require(0 <= self.range_m[0] < self.range_m[1], "sensor.range_m", "must be [min, max]")
+        _require(self.beams is None or self.beams >= 1, "sensor.beams", "must be >= 1")
+        return self
 
 
 class MotionBEVConfig(_Strict):
@@ -184,6 +207,29 @@ def from_dict(data: dict[str, Any] | None) -> MotionBEVConfig:
             msg = err["msg"].removeprefix("Value error, ")
             msgs.append(msg if not loc or msg.startswith(loc) else f"{loc}: {msg}")
         raise ConfigError("invalid config: " + "; ".join(msgs)) from None
+
+
+def grid_coverage(sensor: SensorConfig, grid: GridConfig) -> list[str]:
+    """Where the sensor reaches beyond the (model's) grid, one sentence each ([] = none).
+
+    The rule: the grid belongs to the model. Points outside it are labelled unknown (255) and
+    go to the static output while ``static_includes_out_of_range`` is on.
+    """
+    notes = []
+    near, far = sensor.range_m
+    if far > grid.rho_max:
+        notes.append(f"returns beyond rho={grid.rho_max:g} m (sensor range {far:g} m)")
+    if near < grid.rho_min:
+        notes.append(f"returns nearer than rho={grid.rho_min:g} m (sensor from {near:g} m)")
+    ground = -sensor.mount_height_m
+    if not grid.z_min <= ground <= grid.z_max:
+        notes.append(f"the ground (z={ground:g} m below a sensor mounted at "
+                     f"{sensor.mount_height_m:g} m) outside z={grid.z_min:g}..{grid.z_max:g} m")
+    sector = math.degrees(grid.phi_max - grid.phi_min)
+    if sensor.horizontal_fov_deg > sector + 1e-6:
+        notes.append(f"azimuths beyond the grid's {sector:.1f} deg sector "
+                     f"(sensor {sensor.horizontal_fov_deg:g} deg)")
+    return notes
 
 
 def preset_names() -> list[str]:

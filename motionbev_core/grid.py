@@ -94,7 +94,12 @@ class PolarGrid:
         if not self.cfg.mask_out_of_grid:
             return None
         inside = np.ones(len(rho), dtype=bool)
-        for value, lo, hi in zip((rho, phi, z), self.min_bound, self.max_bound, strict=True):
+        # a full circle holds every azimuth (float32 atan2 can give -3.1415927 < -pi)
+        full_circle = self.cfg.phi_max - self.cfg.phi_min >= 2 * np.pi - 1e-6
+        for axis, value in enumerate((rho, phi, z)):
+            if axis == 1 and full_circle:
+                continue
+            lo, hi = self.min_bound[axis], self.max_bound[axis]
             inside &= value >= float32_bound(lo, lower=True)
             inside &= value <= float32_bound(hi, lower=False)
         return inside

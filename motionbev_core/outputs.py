@@ -53,10 +53,30 @@ def without_output_fields(records: np.ndarray) -> np.ndarray:
                                   "offsets": [fields[n][1] for n in names],
                                   "itemsize": records.dtype.itemsize}))
 
+# The `rgb` field of ~/labeled (PCL's packed float32 0x00RRGGBB): what RViz's RGB8 and Foxglove's
+# "rgb" colour modes show, with unknown apart from static and moving.
+LABEL_COLORS = {LABEL_STATIC: 0xB4B4B4, LABEL_MOVING: 0xFF2020, LABEL_UNKNOWN: 0x3070FF}
+
+
+def label_rgb(label: np.ndarray) -> np.ndarray:
+    """float32 [N] packed colours of ``label`` (:data:`LABEL_COLORS`)."""
+    lut = np.zeros(256, dtype=np.uint32)
+    for value, color in LABEL_COLORS.items():
+        lut[value] = color
+    return lut[np.asarray(label, dtype=np.uint8)].view(np.float32)
+
+
+def labeled_fields(records: np.ndarray, result: Result) -> dict[str, np.ndarray]:
+    """The fields ~/labeled appends: label, moving_prob, and rgb unless the input has one."""
+    extra = {"label": result.label, "moving_prob": result.moving_prob}
+    if "rgb" not in (records.dtype.names or ()):
+        extra["rgb"] = label_rgb(result.label)
+    return extra
+
 
 def result_clouds(result: Result, factory: CloudFactory, static_includes_out_of_range: bool = True,
                   which: tuple[str, ...] = OUTPUT_CLOUDS) -> dict[str, Any]:
-    """The output clouds of a result (labeled: every point + label + moving_prob; moving;
+    """The output clouds of a result (labeled: every point + label + moving_prob + rgb; moving;
     static), each with the header of the scan it labels. Input fields named ``label`` or
     ``moving_prob`` are replaced (:func:`without_output_fields`)."""
     scan = result.scan
@@ -65,8 +85,7 @@ def result_clouds(result: Result, factory: CloudFactory, static_includes_out_of_
     records = without_output_fields(scan.fields)
     clouds: dict[str, Any] = {}
     if "labeled" in which:
-        clouds["labeled"] = encode(records, {"label": result.label,
-                                             "moving_prob": result.moving_prob},
+        clouds["labeled"] = encode(records, labeled_fields(records, result),
                                    scan.header, factory)
     if "moving" in which or "static" in which:
         moving, static = split_records(records, result.label, static_includes_out_of_range,

@@ -76,3 +76,17 @@ def render_values(xyz: np.ndarray, values: np.ndarray, out: str | Path, extent: 
                     linewidths=0, label=f"non-zero ({int(hot.sum())})")
     fig.colorbar(sc, ax=ax, shrink=0.7, label=label)
     return _save(fig, ax, out)
+
+
+def render_trajectories(paths: dict[str, np.ndarray], out: str | Path, title: str) -> Path:
+    """Top view (x, y) of trajectories [K, 3]; the first is drawn as the reference (black)."""
+    fig, ax = plt.subplots(figsize=(8, 6), dpi=110)
+    for k, (name, xyz) in enumerate(paths.items()):
+        style = {"color": "black", "lw": 2.5} if k == 0 else {"lw": 1.3}
+        ax.plot(xyz[:, 0], xyz[:, 1], label=name, **style)
+    ax.set_aspect("equal", adjustable="datalim")
+    ax.set_xlabel("x [m]")
+    ax.set_ylabel("y [m]")
+    ax.set_title(title)
+    ax.grid(alpha=0.3)
+    return _save(fig, ax, out)

@@ -21,7 +21,12 @@ import torch
 from motionbev_core.config import MotionBEVConfig
 from motionbev_core.errors import ModelConfigError, PoseError
 from motionbev_core.grid import PolarGrid, PolarProjection, clean_intensity
-from motionbev_core.model.modelfile import LoadedModel, load_model
+from motionbev_core.model.modelfile import (
+    LoadedModel,
+    geometry_changes,
+    load_model,
+    with_model_geometry,
+)
 from motionbev_core.motion import MotionOutput, MotionWindow, is_time_jump
 from motionbev_core.scan import LABEL_UNKNOWN, Result, Scan
 
@@ -58,10 +63,8 @@ class NetworkPredictor:
         path = model_path or cfg.model.path or bundled_model_path(cfg.motion.mode)
         torch.set_num_threads(cfg.model.num_threads)
         self.model: LoadedModel = load_model(path, runtime=cfg, device=cfg.model.device)
-        mg = self.model.cfg.grid
-        self.cfg = cfg.with_overrides(grid={"rho_bins": mg.rho_bins, "phi_bins": mg.phi_bins,
-                                            "z_bins": mg.z_bins,
-                                            "mask_out_of_grid": mg.mask_out_of_grid})
+        self.geometry_changes = geometry_changes(cfg, self.model.cfg)
+        self.cfg = with_model_geometry(cfg, self.model.cfg)
         self.name = self.model.arch.name
         self.device = self.model.device
         self._dev = torch.device(self.device)

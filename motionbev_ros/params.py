@@ -112,7 +112,7 @@ class NodeParams:
         10, "history depth of the reliable outputs (>= 8 keeps the burst after a window reset)",
         bounds=(1, 1000))
     publish_labeled: bool = _param(
-        True, "publish ~/labeled: every input point and field + label (uint8) + moving_prob")
+        True, "publish ~/labeled: every input point and field + label (uint8) + moving_prob + rgb")
     publish_moving: bool = _param(True, "publish ~/moving: the points labelled moving")
     publish_static: bool = _param(True, "publish ~/static: the points labelled static")
     publish_motion_bev: bool = _param(

@@ -152,7 +152,7 @@ def test_labeled_keeps_every_point_and_field(segmented):
         in_fields = _fields(cloud)
         assert _fields(labeled)[:len(in_fields)] == in_fields
         assert [f[:3] for f in _fields(labeled)[len(in_fields):]] == [
-            ("label", step, 2), ("moving_prob", step + 4, 7)]
+            ("label", step, 2), ("moving_prob", step + 4, 7), ("rgb", step + 8, 7)]
         np.testing.assert_array_equal(_rows(labeled)[:, :step], _rows(cloud))
         label = _column(labeled, "label", "u1")
         prob = _column(labeled, "moving_prob", "<f4")
@@ -357,7 +357,7 @@ def test_real_ouster_ros1_mcap_with_kiss_icp(tmp_path, model_files):
     for t, msg in labeled:
         cloud = inputs[t]
         assert msg.width * msg.height == 131072 == cloud.width * cloud.height
-        assert [f[0] for f in _fields(msg)] == OUSTER_FIELDS + ["label", "moving_prob"]
+        assert [f[0] for f in _fields(msg)] == OUSTER_FIELDS + ["label", "moving_prob", "rgb"]
         assert _fields(msg)[:9] == _fields(cloud)
         np.testing.assert_array_equal(_rows(msg)[:, :cloud.point_step], _rows(cloud))
     assert summary.messages_copied == 273

@@ -1,6 +1,7 @@
 """Config schema: defaults, presets, YAML round trip, errors that name the field."""
 
 import math
+from pathlib import Path
 
 import pytest
 
@@ -8,11 +9,14 @@ from motionbev_core.config import (
     MotionBEVConfig,
     dump_yaml,
     from_dict,
+    grid_coverage,
     load_preset,
     load_yaml,
     preset_names,
 )
 from motionbev_core.errors import ConfigError
+
+REPO = Path(__file__).resolve().parents[1]
 
 
 def test_defaults_are_the_paper_grid():
@@ -32,16 +36,36 @@ def test_presets_load(name):
     assert cfg.grid.rho_max > cfg.grid.rho_min
 
 
-def test_livox_preset_is_narrow_without_ring_padding():
-    cfg = load_preset("livox-avia")
-    assert not cfg.grid.circular
+def test_presets_hold_sensor_facts_only():
+    for name in preset_names():
+        cfg = load_preset(name)
+        assert cfg.grid == MotionBEVConfig().grid and cfg.motion == MotionBEVConfig().motion
+    os1 = load_preset("os1-128").sensor
+    assert os1.beams == 128 and os1.vertical_fov_deg == (-22.5, 22.5)
+    assert load_preset("livox-avia").sensor.horizontal_fov_deg == pytest.approx(70.4)
+
+
+def test_livox_paper_grid_config_is_narrow_without_ring_padding():
+    cfg = load_yaml(REPO / "config" / "livox-avia-grid.yaml")
+    assert cfg.sensor.name == "livox-avia" and not cfg.grid.circular
     assert cfg.grid.phi_bins == 64 and cfg.grid.phi_max < 1.0
     assert cfg.motion.image.yaw_limit == pytest.approx(cfg.grid.phi_max)
 
 
-def test_hdl64_preset_equals_defaults_except_description():
-    assert load_preset("hdl64").grid == MotionBEVConfig().grid
-    assert "hdl64" in preset_names()
+def test_grid_coverage_names_what_lies_outside_the_grid():
+    grid = MotionBEVConfig().grid
+    notes = grid_coverage(load_preset("os1-128").sensor, grid)
+    assert notes == ["returns beyond rho=50.15 m (sensor range 120 m)",
+                     "returns nearer than rho=1.85 m (sensor from 0.5 m)"]
+    high = load_preset("vlp16").sensor.model_copy(update={"mount_height_m": 4.5})
+    assert any("the ground (z=-4.5 m" in n for n in grid_coverage(high, grid))
+    narrow = load_yaml(REPO / "config" / "livox-avia-grid.yaml").grid
+    assert any("70.4 deg sector" in n for n in grid_coverage(load_preset("vlp16").sensor, narrow))
+
+
+def test_sensor_facts_are_validated():
+    with pytest.raises(ConfigError, match=r"sensor\.range_m"):
+        from_dict({"sensor": {"range_m": [5.0, 1.0]}})
 
 
 def test_yaml_round_trip(tmp_path):

@@ -17,9 +17,11 @@ from motionbev_core.model.modelfile import (
     check_compatible,
     config_for_arch,
     export_model,
+    geometry_changes,
     import_checkpoint_to_model,
     load_model,
     sha256_of,
+    with_model_geometry,
 )
 
 DELAYED = MotionBEVConfig().with_overrides(motion={"n_last": 2, "n_prev": 1})   # 3 channels
@@ -86,7 +88,7 @@ def test_mismatching_runtime_config_names_each_field(exported):
     assert msg.startswith("model file tiny.pt was trained for ")
     assert "motion.mode='delayed' but the runtime config has 'no_delay'" in msg
     assert "motion.ratio=0.2 but the runtime config has 0.3" in msg
-    assert "grid.rho_max=50.15 but the runtime config has 60.0" in msg
+    assert "grid.rho_max" not in msg, "the grid follows the model"
     assert "motion channels=3 but the runtime config has 1" in msg
 
 
@@ -98,14 +100,21 @@ def test_grid_sizes_follow_the_model(exported):
     assert load_model(path, runtime=runtime).cfg.grid.size == TINY.grid_size
 
 
-def test_check_compatible_compares_motion_image_and_circular():
+def test_grid_and_motion_image_follow_the_model():
+    """The grid belongs to the model: other bounds in the runtime config are replaced, not
+    refused, and each replaced field is named."""
     model_cfg = config_for_arch(TINY, DELAYED)
-    runtime = DELAYED.with_overrides(grid={"circular": False},
+    runtime = DELAYED.with_overrides(grid={"circular": False, "rho_min": 1.0},
                                      motion={"image": {"range_max": 80.0}})
-    with pytest.raises(ModelConfigError, match=r"grid.circular=True .* has False; for "
-                                               r"motion.image.range_max=60.0 .* has 80.0"):
-        check_compatible(model_cfg, TINY, runtime)
-    check_compatible(model_cfg, TINY, DELAYED)
+    check_compatible(model_cfg, TINY, runtime)
+    assert geometry_changes(runtime, model_cfg) == [
+        "grid.rho_min=1.0 -> 1.85", "grid.circular=False -> True",
+        "motion.image.range_max=80.0 -> 60.0"]
+    adopted = with_model_geometry(runtime, model_cfg)
+    assert adopted.grid == model_cfg.grid and adopted.motion.image == model_cfg.motion.image
+    assert geometry_changes(adopted, model_cfg) == []
+    with pytest.raises(ModelConfigError, match=r"motion.min_height=0.4 .* has 0.5"):
+        check_compatible(model_cfg, TINY, runtime.with_overrides(motion={"min_height": 0.5}))
 
 
 def test_export_rejects_inconsistent_config(tmp_path):

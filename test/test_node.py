@@ -125,7 +125,8 @@ def test_delayed_outputs_label_every_input_point(delayed_run):
         assert msg.header.frame_id == cloud.header.frame_id
         assert msg.width * msg.height == cloud.width * cloud.height
         out = decode(msg).records
-        assert list(out.dtype.names) == [f.name for f in cloud.fields] + ["label", "moving_prob"]
+        assert list(out.dtype.names) == [f.name for f in cloud.fields] + ["label", "moving_prob",
+                                                                        "rgb"]
         for name in rec.dtype.names:  # every input field survives, in input order
             np.testing.assert_array_equal(out[name], rec[name])
         assert set(np.unique(out["label"])) <= {0, 1, 255}

@@ -71,9 +71,9 @@ def test_malformed_command_line_is_one_line():
     assert "model_path:=" in lines[-1]
 
 
-def test_model_config_mismatch_is_one_line(tiny_model):
-    livox = tiny_model("delayed", preset="livox-avia")
-    _assert_one_line_failure({"model_path": str(livox)}, "was trained for grid.")
+def test_model_config_mismatch_is_one_line(model):
+    _assert_one_line_failure({"model_path": model, "mode": "no_delay"},
+                             "was trained for motion.mode='delayed'")
 
 
 def _wait_until_up(domain: int, proc: subprocess.Popen, timeout: float = 60.0) -> Participant:
@@ -129,6 +129,8 @@ def test_colcon_installed_executable_runs(tmp_path, model):
     share = prefix / "share" / "motionbev_ros"
     assert exe.is_file() and (share / "config" / "motionbev.yaml").is_file()
     assert (share / "config" / "fastdds_loopback.xml").is_file()
+    assert (share / "config" / "motionbev.rviz").is_file()
+    assert (share / "config" / "foxglove-layout.json").is_file()
     # What `ros2 run` would do after sourcing the install: its site-packages, not the repo.
     site = next((prefix / "lib").glob("python3*/site-packages"))
     domain = free_domain_id()
@@ -163,4 +165,9 @@ def test_launch_file_describes_the_node():
     except PackageNotFoundError as exc:  # its share directory comes from the ament index
         pytest.skip(f"motionbev_ros is not installed in the ament index: {exc}")
     nodes = [e for e in description.entities if isinstance(e, Node)]
-    assert len(nodes) == 1
+    assert len(nodes) == 2, "motionbev_node and the conditional rviz2"
+    from launch.actions import DeclareLaunchArgument
+
+    names = {e.name for e in description.entities if isinstance(e, DeclareLaunchArgument)}
+    assert {"params_file", "use_sim_time", "points", "odom", "rviz", "rviz_config"} <= names
+    assert nodes[1].condition is not None, "rviz2 starts only with rviz:=true"

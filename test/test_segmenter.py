@@ -156,3 +156,14 @@ def test_stale_results_are_dropped_before_the_network(segmenter, frames):
     assert segmenter.window_spacing_s == pytest.approx(0.1)
     segmenter.flush()
     assert segmenter.window_spacing_s is None
+
+
+def test_a_full_circle_grid_masks_no_azimuth():
+    """float32 atan2 of a point straight behind gives -3.1415927 < -pi: still in the grid."""
+    from motionbev_core.grid import PolarGrid
+
+    behind = np.array([[-20.0, -1e-15, -1.7], [70.0, 0.0, 0.0]], dtype=np.float32)
+    full = MotionBEVConfig().grid.model_copy(update={"mask_out_of_grid": True})
+    assert PolarGrid(full).project(behind).in_grid.tolist() == [True, False]
+    narrow = full.model_copy(update={"phi_min": -1.0, "phi_max": 1.0, "circular": False})
+    assert PolarGrid(narrow).project(behind).in_grid.tolist() == [False, False]

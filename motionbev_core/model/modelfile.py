@@ -158,22 +158,39 @@ MOTION_FIELDS = ("mode", "n_last", "n_prev", "feature_grid", "min_height", "max_
                  "ratio", "occlusion")
 
 
+def with_model_geometry(runtime: MotionBEVConfig, model_cfg: MotionBEVConfig) -> MotionBEVConfig:
+    """``runtime`` on the model's grid and motion-image geometry: the grid belongs to the model.
+
+    A sensor preset brings sensor facts only; points outside the model's grid are labelled
+    unknown (255) and go to the static output while ``static_includes_out_of_range`` is on.
+    """
+    return runtime.with_overrides(grid=model_cfg.grid.model_dump(),
+                                  motion={"image": model_cfg.motion.image.model_dump()})
+
+
+def geometry_changes(runtime: MotionBEVConfig, model_cfg: MotionBEVConfig) -> list[str]:
+    """The grid / motion-image fields where ``runtime`` asked for other values than the model's
+    (``grid.rho_min=1.0 -> 1.85``); they are replaced by :func:`with_model_geometry`."""
+    pairs = [(f"grid.{k}", v, getattr(model_cfg.grid, k)) for k, v in runtime.grid.bounds.items()]
+    pairs.append(("grid.circular", runtime.grid.circular, model_cfg.grid.circular))
+    pairs += [(f"motion.image.{k}", v, getattr(model_cfg.motion.image, k))
+              for k, v in runtime.motion.image.model_dump().items()]
+    return [f"{name}={asked!r} -> {used!r}" for name, asked, used in pairs
+            if not _same(asked, used)]
+
+
 def check_compatible(model_cfg: MotionBEVConfig, arch: ArchConfig, runtime: MotionBEVConfig,
                      source: str = "the model") -> None:
     """Raise ModelConfigError naming every field where ``runtime`` cannot run this model.
 
-    Grid bounds, ``circular``, the motion window, thresholds and motion-image geometry must equal
-    the model's; grid sizes and ``mask_out_of_grid`` follow the model and are not compared.
+    The motion window and its thresholds must equal the model's. The grid (bounds, sizes,
+    ``circular``, ``mask_out_of_grid``) and the motion-image geometry follow the model and are
+    not compared (:func:`with_model_geometry`).
     """
     pairs: list[tuple[str, Any, Any]] = []
-    for key, value in model_cfg.grid.bounds.items():
-        pairs.append((f"grid.{key}", value, runtime.grid.bounds[key]))
-    pairs.append(("grid.circular", model_cfg.grid.circular, runtime.grid.circular))
     for key in MOTION_FIELDS:
         pairs.append((f"motion.{key}", getattr(model_cfg.motion, key),
                       getattr(runtime.motion, key)))
-    for key, value in model_cfg.motion.image.model_dump().items():
-        pairs.append((f"motion.image.{key}", value, getattr(runtime.motion.image, key)))
     pairs.append(("motion channels", arch.motion_channels, runtime.motion.channels))
     bad = [f"{name}={mine!r} but the runtime config has {theirs!r}"
            for name, mine, theirs in pairs if not _same(mine, theirs)]

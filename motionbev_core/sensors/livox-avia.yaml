@@ -1,5 +1,5 @@
-# Livox Avia: 70.4 x 77.2 deg non-repetitive FoV; the paper's Livox grid (480 x 64), no ring padding.
-sensor: {name: livox-avia, description: "Livox Avia, 70.4 deg horizontal FoV, non-repetitive scan"}
-grid: {rho_min: 1.0, rho_max: 50.15, phi_min: -0.6144, phi_max: 0.6144,
-       z_min: -4.0, z_max: 2.0, rho_bins: 480, phi_bins: 64, z_bins: 32, circular: false}
-motion: {image: {rho_bins: 480, phi_bins: 64, range_min: 0.0, range_max: 60.0, z_min: -4.0, z_max: 2.0, yaw_limit: 0.6144}}
+# Livox Avia: 70.4 x 77.2 deg non-repetitive forward FoV. Sensor facts only; the grid comes from
+# the model file (a full-circle model sees the Avia's points in its forward sector).
+sensor: {name: livox-avia, description: "Livox Avia, 70.4 deg horizontal FoV, non-repetitive scan",
+         beams: 6, vertical_fov_deg: [-38.6, 38.6], horizontal_fov_deg: 70.4,
+         range_m: [1.0, 190.0], mount_height_m: 1.6}

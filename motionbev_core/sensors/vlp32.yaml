@@ -1,5 +1,4 @@
-# Velodyne VLP-32C (Ultra Puck): 32 beams, +15..-25 deg.
-sensor: {name: vlp32, description: "Velodyne VLP-32C, 32 beams, +15..-25 deg"}
-grid: {rho_min: 1.5, rho_max: 50.15, phi_min: -3.141592653589793, phi_max: 3.141592653589793,
-       z_min: -4.0, z_max: 2.0, rho_bins: 480, phi_bins: 360, z_bins: 32, circular: true}
-motion: {image: {rho_bins: 480, phi_bins: 360, range_min: 0.0, range_max: 60.0, z_min: -4.0, z_max: 2.0}}
+# Velodyne VLP-32C (Ultra Puck). Sensor facts only; the grid comes from the model file.
+sensor: {name: vlp32, description: "Velodyne VLP-32C, 32 beams, +15..-25 deg",
+         beams: 32, vertical_fov_deg: [-25.0, 15.0], horizontal_fov_deg: 360.0,
+         range_m: [1.0, 200.0], mount_height_m: 1.8}

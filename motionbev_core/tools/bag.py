@@ -5,7 +5,7 @@ topic, type, serialization, QoS and bag time; ROS 1 input: the same content conv
 CDR, see ``datasets.rosbag``) plus, per labelled scan:
 
 - ``/mos/labeled``: every input point in input order with all input fields + ``label`` (uint8)
-  + ``moving_prob`` (float32, NaN where unknown);
+  + ``moving_prob`` (float32, NaN where unknown) + ``rgb`` (label colour, see ``outputs``);
 - ``/mos/moving`` and ``/mos/static``: the input fields of the moving / static points
   (static optionally includes the finite points outside the grid);
 - ``/mos/odometry`` (with KISS-ICP only): the pose used for the scan.
