@@ -1,0 +1,162 @@
+"""Held-out evaluation of model files on simulated sequences with a manifest (``simdata``).
+
+For every sequence and every mode's model file, the scans run through the ``Segmenter`` (with
+the poses in ``poses.txt``, KISS-ICP for simulated data) and, on the same motion channels, the
+geometric baseline. Scores (semantic-kitti-api convention: raw 0/1 ignored; unknown counts as
+not moving) are split by range band, by road-user group (cars and vans, large vehicles = bus
+and truck, two-wheelers, people), by sensor and by scenario family. A group's score is its
+recall (moving points of the group found), and its IoU counts the false positives on static
+points of the same range band, since a false positive belongs to no group. ``large < 10 m`` is
+that IoU for large vehicles within 10 m. Also: false moving points per frame.
+
+Run: ``python -m motionbev_core.training.heldout DATA_SPLIT_DIR --model delayed=PATH ...
+[--out results.json]``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from collections import defaultdict
+from pathlib import Path
+
+import numpy as np
+
+from motionbev_core.baseline import BaselinePredictor
+from motionbev_core.config import MotionBEVConfig, load_preset
+from motionbev_core.io.semantickitti import MOS_MOVING, MOS_STATIC, KittiSequence, mos_classes
+from motionbev_core.scan import LABEL_MOVING, LABEL_UNKNOWN
+from motionbev_core.segmenter import NetworkPredictor, Segmenter
+from motionbev_core.sim.classes import (
+    BICYCLIST,
+    BUS,
+    CAR,
+    MOTORCYCLIST,
+    MOVING_CLASS,
+    PERSON,
+    TRUCK,
+)
+
+BANDS = ((0.0, 10.0), (10.0, 20.0), (20.0, 30.0), (30.0, 50.0), (50.0, np.inf))
+GROUPS = {"car": (CAR,), "large": (BUS, TRUCK), "two-wheeler": (BICYCLIST, MOTORCYCLIST),
+          "person": (PERSON,)}
+_GROUP_OF = np.full(1 << 16, -1, np.int8)
+for _k, _ids in enumerate(GROUPS.values()):
+    for _id in _ids:
+        _GROUP_OF[_id] = _k
+        _GROUP_OF[MOVING_CLASS[_id]] = _k
+
+
+class _Tee:
+    """The network predictor, with the baseline's labels on the same input kept aside."""
+
+    def __init__(self, network: NetworkPredictor, baseline: BaselinePredictor | None) -> None:
+        self.network, self.baseline = network, baseline
+        self.cfg, self.name, self.device = network.cfg, network.name, network.device
+        self.side: list[np.ndarray] = []
+
+    def predict(self, proj, xyz, channels):
+        if self.baseline is not None:
+            self.side.append(self.baseline.predict(proj, xyz, channels)[0])
+        return self.network.predict(proj, xyz, channels)
+
+
+class Tally:
+    """TP / FP / FN counts of the moving class under named slices, and frames seen."""
+
+    def __init__(self) -> None:
+        self.counts: dict[str, np.ndarray] = defaultdict(lambda: np.zeros(3, np.int64))
+        self.frames = 0
+
+    def add(self, raw: np.ndarray, pred: np.ndarray, xyz: np.ndarray, tags: list[str]) -> None:
+        mos = mos_classes(raw)
+        gt_m, gt_s = mos == MOS_MOVING, mos == MOS_STATIC
+        pm = pred == LABEL_MOVING
+        r = np.linalg.norm(xyz, axis=1)
+        band = np.digitize(r, [b[1] for b in BANDS[:-1]])
+        group = _GROUP_OF[raw.astype(np.uint32) & 0xFFFF]
+        tp, fp, fn = gt_m & pm, gt_s & pm, gt_m & ~pm
+        self.frames += 1
+        for tag in tags:
+            self._put(tag, tp, fp, fn)
+            for b, (lo, hi) in enumerate(BANDS):
+                self._put(f"{tag}|{lo:g}-{hi:g} m", tp & (band == b), fp & (band == b),
+                          fn & (band == b))
+            for g, name in enumerate(GROUPS):
+                sel = group == g
+                self._put(f"{tag}|{name}", tp & sel, np.zeros_like(fp), fn & sel)
+                near = sel & (band == 0)
+                self._put(f"{tag}|{name} < 10 m", tp & near, fp & (band == 0), fn & near)
+
+    def _put(self, key: str, tp, fp, fn) -> None:
+        self.counts[key] += (int(tp.sum()), int(fp.sum()), int(fn.sum()))
+
+    def iou(self, key: str) -> float | None:
+        tp, fp, fn = self.counts[key]
+        return None if tp + fp + fn == 0 else float(tp / (tp + fp + fn))
+
+    def summary(self) -> dict[str, dict[str, float | int | None]]:
+        out = {}
+        for key, (tp, fp, fn) in sorted(self.counts.items()):
+            out[key] = {"iou": self.iou(key), "recall": None if tp + fn == 0 else tp / (tp + fn),
+                        "tp": int(tp), "fp": int(fp), "fn": int(fn)}
+        return out
+
+
+def runtime_for(mode: str) -> MotionBEVConfig:
+    """The runtime config of the bundled models: the hdl64 preset (the models' own grid)."""
+    return load_preset("hdl64").with_overrides(motion={"mode": mode})
+
+
+def evaluate_sequence(seq_dir: Path, tags: list[str], models: dict[str, Path],
+                      tallies: dict[str, Tally]) -> None:
+    """Score every model (and the baseline of delayed / no-delay) on one sequence."""
+    seq = KittiSequence(seq_dir)
+    for mode, path in models.items():
+        cfg = runtime_for(mode)
+        base = BaselinePredictor(cfg) if mode in ("delayed", "no_delay") else None
+        tee = _Tee(NetworkPredictor(cfg, path), base)
+        seg = Segmenter(cfg, predictor=tee)
+        frames = list(seq)
+        results = []
+        for frame in frames:
+            results += seg.push(frame.to_scan())
+        results += seg.flush()
+        for frame, result, k in zip(frames, results, range(len(results)), strict=True):
+            tallies[mode].add(frame.labels, result.label, frame.points[:, :3], tags)
+            if base is not None:
+                side = np.full(len(result.label), LABEL_UNKNOWN, np.uint8)
+                side[result.label != LABEL_UNKNOWN] = tee.side[k]
+                tallies[f"baseline-{mode}"].add(frame.labels, side, frame.points[:, :3], tags)
+
+
+def main(argv: list[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("split", type=Path, help="a simdata split folder (manifest.json)")
+    parser.add_argument("--model", action="append", required=True, help="MODE=PATH")
+    parser.add_argument("--out", type=Path, default=None)
+    args = parser.parse_args(argv)
+    models = dict(m.split("=", 1) for m in args.model)
+    manifest = json.loads((args.split / "manifest.json").read_text())
+    tallies: dict[str, Tally] = defaultdict(Tally)
+    for e in manifest:
+        tags = ["all", f"sensor {e['sensor']}", f"family {e['family']}"]
+        evaluate_sequence(args.split / "sequences" / e["name"], tags,
+                          {k: Path(v) for k, v in models.items()}, tallies)
+        print(f"{e['name']} {e['family']} {e['sensor']}: " + ", ".join(
+            f"{k} {100 * (tallies[k].iou('all') or 0):.1f}" for k in sorted(tallies)), flush=True)
+    report = {k: {"frames": t.frames, "false_moving_per_frame": t.counts["all"][1] / t.frames,
+                  "scores": t.summary()} for k, t in tallies.items()}
+    if args.out is not None:
+        args.out.write_text(json.dumps(report, indent=1))
+    for k, t in sorted(tallies.items()):
+        keys = ["all", *(f"all|{lo:g}-{hi:g} m" for lo, hi in BANDS), "all|large < 10 m",
+                "all|large", "all|car"]
+        print(k, "  ".join(f"{key.removeprefix('all|')}: "
+                            f"{100 * t.iou(key):.1f}" if t.iou(key) is not None else
+                            f"{key}: n/a" for key in keys))
+
+
+if __name__ == "__main__":
+    sys.exit(main())
