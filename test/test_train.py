@@ -352,6 +352,15 @@ def test_frames_per_epoch_trains_on_a_subset_each_epoch(street_seq, tmp_path):
     assert summary.iterations == 6 and summary.epochs == 2
 
 
+def test_stop_after_s_ends_the_run_early_and_still_exports(street_seq, tmp_path):
+    cfg_path = tmp_path / "train.yaml"
+    cfg_path.write_text(yaml.safe_dump(tiny_config([street_seq], [street_seq], epochs=5,
+                                                   stop_after_s=1e-6)))
+    summary = train(cfg_path, progress=False)
+    assert summary.epochs == 1 and summary.iterations == 1
+    assert summary.model_path.is_file() and summary.best_val_iou is not None
+
+
 def test_resume_without_a_checkpoint_fails(street_seq, tmp_path):
     cfg_path = tmp_path / "train.yaml"
     cfg_path.write_text(yaml.safe_dump(tiny_config([street_seq], [])))

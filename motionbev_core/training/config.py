@@ -109,6 +109,9 @@ class TrainConfig(_Strict):
     device: Literal["auto", "cpu", "cuda"] = "auto"
     sync_batchnorm: bool = False
     log_every: int = Field(10, ge=1)
+    # Stop once the run's training time passes this (s): the epoch under way ends early, is
+    # validated and checkpointed, and the best weights are exported as usual.
+    stop_after_s: float | None = Field(None, gt=0)
     output_dir: Path = Path("out/train")
     export_name: str = "model.pt"
 

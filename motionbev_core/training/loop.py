@@ -263,11 +263,25 @@ class _Run:
                 if state.iteration % cfg.log_every == 0:
                     self._log("train", epoch + 1, state, window, lr, None, start)
                     window[:] = 0
+                if self._out_of_time(state, start):
+                    break
             bar.remove_task(task)
             val_iou = validate(net, val_loader, ctx.device, ctx) if val_frames else None
             state.epoch = epoch + 1
             state.elapsed_s += time.perf_counter() - start
             self._end_epoch(net, opt, state, ctx.sum(epoch_sum), val_iou, lr)
+            if self._out_of_time(state, time.perf_counter()):
+                self._say(f"stopping after {state.elapsed_s:.0f} s (stop_after_s)")
+                break
+
+    def _out_of_time(self, state: TrainState, start: float) -> bool:
+        """Whether the training time (this epoch's so far included) passed ``stop_after_s``;
+        rank 0 decides for all ranks."""
+        limit = self.cfg.stop_after_s
+        if limit is None:
+            return False
+        over = float(state.elapsed_s + time.perf_counter() - start > limit)
+        return bool(self.ctx.sum(np.array([over if self.ctx.is_main else 0.0]))[0] > 0)
 
     def _epoch_subset(self, dataset: MosDataset, epoch: int) -> tuple[DataLoader, object]:
         """A loader over ``frames_per_epoch`` scans drawn for ``epoch`` (same on every rank)."""
