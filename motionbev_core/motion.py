@@ -31,6 +31,7 @@ from motionbev_core.config import GridConfig, MotionConfig, MotionImageConfig
 from motionbev_core.errors import ConfigError, ScanError
 from motionbev_core.grid import PolarGrid, float32_bound
 from motionbev_core.motion_causal import CausalChannels
+from motionbev_core.motion_kernels import reference_keys, span_into
 from motionbev_core.scan import check_pose
 
 
@@ -74,41 +75,21 @@ class ReferenceImage:
     def __init__(self, cfg: MotionImageConfig) -> None:
         self.cfg = cfg
         self.shape = (cfg.phi_bins, cfg.rho_bins)
-        self._span = cfg.range_max - cfg.range_min
         self._limit_yaw = cfg.yaw_limit < math.pi
+        # the generator's constants as numpy's scalar rules make them in its float32 steps
+        self._consts = np.array([cfg.range_min, cfg.range_max, cfg.z_min, cfg.z_max,
+                                 cfg.yaw_limit, cfg.range_max - cfg.range_min], dtype=np.float32)
 
     @property
     def num_cells(self) -> int:
         return self.shape[0] * self.shape[1]
 
     def cell_keys(self, xyz: np.ndarray) -> np.ndarray:
-        cfg, (rows, cols) = self.cfg, self.shape
         x, y, z = xyz
-        rho = x * x
-        rho += y * y
-        rho += z * z
-        np.sqrt(rho, out=rho)
-        yaw = np.arctan2(y, x)
-        valid = (rho > cfg.range_min) & (rho < cfg.range_max) & (z < cfg.z_max) & (z > cfg.z_min)
-        if self._limit_yaw:
-            valid &= (yaw < cfg.yaw_limit) & (yaw > -cfg.yaw_limit)
-        # the generator's float32 expressions, in place; clamp-then-floor equals its
-        # floor-then-clamp (both coordinates are >= 0 wherever valid)
-        col = rho - cfg.range_min
-        col /= self._span
-        np.subtract(1.0, col, out=col)
-        col *= cols
-        np.minimum(col, cols - 1, out=col)
-        row = np.divide(yaw, cfg.yaw_limit, out=yaw)
-        row += 1.0
-        row *= 0.5
-        row *= rows
-        np.minimum(row, rows - 1, out=row)
-        np.floor(row, out=row)
-        row *= cols
-        row += np.floor(col, out=col)
-        row[~valid] = self.num_cells
-        return row.astype(np.intp)
+        keys = np.empty(len(x), dtype=np.intp)
+        reference_keys(x, y, z, np.arctan2(y, x), self._consts, self.shape[0], self.shape[1],
+                       self._limit_yaw, keys)
+        return keys
 
 
 class NetworkImage:
@@ -287,8 +268,7 @@ class MotionWindow:
         top = np.full(size, -np.inf, dtype=np.float32)
         bottom = np.full(size, np.inf, dtype=np.float32)
         for key, z in zip(keys, heights, strict=True):
-            np.maximum.at(top, key, z)
-            np.minimum.at(bottom, key, z)
+            span_into(key, z, top, bottom)
         span = top - bottom
         span[span < 0] = 0
         span[-1] = 0

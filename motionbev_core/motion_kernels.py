@@ -1,0 +1,65 @@
+"""Compiled per-point loops of the motion window (numba): image keys and per-cell height spans.
+
+One pass per scan instead of a dozen numpy passes and two ``ufunc.at`` scatters. The reference
+keys repeat the generator's float32 expressions step by step (every constant is passed as
+float32, as numpy's scalar rules make them), so they are bit-identical to the numpy version;
+per-cell max / min do not depend on the order of the points.
+"""
+
+from __future__ import annotations
+
+import numba
+import numpy as np
+
+_JIT = {"nopython": True, "nogil": True, "cache": True, "error_model": "numpy"}
+
+
+@numba.njit(**_JIT)
+def reference_keys(x: np.ndarray, y: np.ndarray, z: np.ndarray, yaw: np.ndarray,
+                   consts: np.ndarray, rows: int, cols: int, limit_yaw: bool,
+                   out: np.ndarray) -> None:
+    """Keys of the authors' generator image (``ReferenceImage.cell_keys``) into ``out``.
+
+    ``consts`` float32: range_min, range_max, z_min, z_max, yaw_limit, range_max - range_min.
+    ``yaw`` is numpy's float32 ``arctan2(y, x)`` (computed outside: numba's differs in ulps).
+    """
+    r_min, r_max, z_min, z_max, limit, span = (consts[0], consts[1], consts[2], consts[3],
+                                               consts[4], consts[5])
+    one, half = np.float32(1.0), np.float32(0.5)
+    f_cols, f_rows = np.float32(cols), np.float32(rows)
+    last_col, last_row = np.float32(cols - 1), np.float32(rows - 1)
+    outside = rows * cols
+    for i in range(len(x)):
+        rho = x[i] * x[i]
+        rho += y[i] * y[i]
+        rho += z[i] * z[i]
+        rho = np.sqrt(rho)
+        valid = r_min < rho < r_max and z_min < z[i] < z_max
+        if limit_yaw:
+            valid = valid and -limit < yaw[i] < limit
+        if not valid:
+            out[i] = outside
+            continue
+        col = min((one - (rho - r_min) / span) * f_cols, last_col)
+        row = min((yaw[i] / limit + one) * half * f_rows, last_row)
+        out[i] = int(np.floor(row) * f_cols + np.floor(col))
+
+
+@numba.njit(**_JIT)
+def span_into(keys: np.ndarray, z: np.ndarray, top: np.ndarray, bottom: np.ndarray) -> None:
+    """top[k] = max(top[k], z) and bottom[k] = min(bottom[k], z) for every point (key k)."""
+    for i in range(len(keys)):
+        k = keys[i]
+        if z[i] > top[k]:
+            top[k] = z[i]
+        if z[i] < bottom[k]:
+            bottom[k] = z[i]
+
+
+def warm_up() -> None:
+    """Compile (or load from the cache) both kernels on a few points."""
+    xyz = np.ones((3, 4), dtype=np.float32)
+    keys = np.empty(4, dtype=np.intp)
+    consts = np.array([0, 60, -4, 2, np.pi, 60], dtype=np.float32)
+    reference_keys(xyz[0], xyz[1], xyz[2], xyz[0], consts, 4, 4, False, keys)
+    span_into(keys, xyz[2], np.zeros(17, np.float32), np.zeros(17, np.float32))
