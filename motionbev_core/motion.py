@@ -264,12 +264,11 @@ class MotionWindow:
 
     def _height_span(self, keys: list[np.ndarray], heights: list[np.ndarray]) -> np.ndarray:
         """float32 [cells + 1]: max z - min z per cell (0 where empty); the extra cell is 0."""
-        size = self.geometry.num_cells + 1
-        top = np.full(size, -np.inf, dtype=np.float32)
-        bottom = np.full(size, np.inf, dtype=np.float32)
+        bounds = np.empty((self.geometry.num_cells + 1, 2), dtype=np.float32)
+        bounds[:, 0], bounds[:, 1] = -np.inf, np.inf
         for key, z in zip(keys, heights, strict=True):
-            span_into(key, z, top, bottom)
-        span = top - bottom
+            span_into(key, z, bounds)
+        span = bounds[:, 0] - bounds[:, 1]
         span[span < 0] = 0
         span[-1] = 0
         return span

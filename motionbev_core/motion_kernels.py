@@ -11,7 +11,7 @@ from __future__ import annotations
 import numba
 import numpy as np
 
-_JIT = {"nopython": True, "nogil": True, "cache": True, "error_model": "numpy"}
+_JIT = {"nogil": True, "cache": True, "error_model": "numpy"}
 
 
 @numba.njit(**_JIT)
@@ -46,14 +46,14 @@ def reference_keys(x: np.ndarray, y: np.ndarray, z: np.ndarray, yaw: np.ndarray,
 
 
 @numba.njit(**_JIT)
-def span_into(keys: np.ndarray, z: np.ndarray, top: np.ndarray, bottom: np.ndarray) -> None:
-    """top[k] = max(top[k], z) and bottom[k] = min(bottom[k], z) for every point (key k)."""
-    for i in range(len(keys)):
-        k = keys[i]
-        if z[i] > top[k]:
-            top[k] = z[i]
-        if z[i] < bottom[k]:
-            bottom[k] = z[i]
+def span_into(keys: np.ndarray, z: np.ndarray, bounds: np.ndarray) -> None:
+    """bounds[k] = (max(bounds[k, 0], z), min(bounds[k, 1], z)) for every point (key k); one
+    [cells, 2] array, so that each point touches one cache line."""
+    for i in range(len(keys)):       # branch-free (the comparisons are unpredictable)
+        k, v = keys[i], z[i]
+        top, bottom = bounds[k, 0], bounds[k, 1]
+        bounds[k, 0] = v if v > top else top
+        bounds[k, 1] = v if v < bottom else bottom
 
 
 def warm_up() -> None:
@@ -62,4 +62,4 @@ def warm_up() -> None:
     keys = np.empty(4, dtype=np.intp)
     consts = np.array([0, 60, -4, 2, np.pi, 60], dtype=np.float32)
     reference_keys(xyz[0], xyz[1], xyz[2], xyz[0], consts, 4, 4, False, keys)
-    span_into(keys, xyz[2], np.zeros(17, np.float32), np.zeros(17, np.float32))
+    span_into(keys, xyz[2], np.zeros((17, 2), np.float32))
