@@ -29,8 +29,8 @@ def _reference(grid: PolarGrid, xyz: np.ndarray) -> tuple[np.ndarray, np.ndarray
     clipped = np.clip(pol, grid.min_bound, grid.max_bound)
     index = np.floor((clipped - grid.min_bound) / grid.interval).astype(np.int64)
     offset = (pol - ((index + 0.5) * grid.interval + grid.min_bound)).astype(np.float32)
-    inside = ((pol >= grid.min_bound) & (pol <= grid.max_bound)).all(1)
-    return index, offset, inside
+    inside = ((pol >= grid.min_bound) & (pol <= grid.max_bound))[:, [0, 2]].all(1)
+    return index, offset, inside     # a full-circle grid holds every azimuth
 
 
 @pytest.mark.parametrize("mask", [True, False])
@@ -42,7 +42,7 @@ def test_project_matches_the_reference_steps(mask):
     assert np.array_equal(proj.index, index)
     assert np.array_equal(proj.features[:, :3], offset)
     assert np.array_equal(proj.in_grid, inside if mask else np.ones(len(xyz), dtype=bool))
-    assert 0 < inside.sum() < len(xyz) and not inside[-6]   # phi = -pi (float32) is outside
+    assert 0 < inside.sum() < len(xyz) and inside[-6]   # phi = pi (float32) > pi is inside
 
 
 @pytest.mark.parametrize("mask", [True, False])
