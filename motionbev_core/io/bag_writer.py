@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import shutil
 import tempfile
-from collections.abc import Sequence
+from collections.abc import Collection, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from types import TracebackType
@@ -151,9 +151,12 @@ class BagWriter:
             shutil.rmtree(tmp, ignore_errors=True)
 
 
-def copy_connections(reader: BagReader, writer: BagWriter) -> dict[int, Connection]:
-    """An output connection for every copyable input topic, keyed by ``InputTopic.conn_id``."""
-    return {t.conn_id: writer.connection(t.spec) for t in reader.topics if t.spec is not None}
+def copy_connections(reader: BagReader, writer: BagWriter,
+                     skip: Collection[str] = ()) -> dict[int, Connection]:
+    """An output connection for every copyable input topic not in ``skip``, keyed by
+    ``InputTopic.conn_id``."""
+    return {t.conn_id: writer.connection(t.spec) for t in reader.topics
+            if t.spec is not None and t.topic not in skip}
 
 
 def uncopyable_warning(reader: BagReader) -> str | None:
