@@ -8,6 +8,7 @@
     odom_topic: odom                # nav_msgs/Odometry (pose_source: odometry), pose of the base frame
     input_reliability: best_effort  # best_effort (SensorDataQoS, live) | reliable (bag replay)
     queue_depth: 1                  # scans waiting for the worker; newest wins, drops are counted
+    max_label_age_s: 0.0            # drop (and count) older labels; 0 = no limit (dynamic)
 
     # --- poses ---
     pose_source: odometry           # odometry | kiss_icp (in-process, published on ~/odometry)
