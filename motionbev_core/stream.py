@@ -80,8 +80,9 @@ class StreamRunner(Generic[M]):
         self.counts: Counter[str] = Counter()
         self._stages: dict[int, dict[str, float]] = {}  # id(scan) -> its decode / pose ms
 
-    def push(self, item: M) -> Step:
-        """Decode, pose and segment one input; the results that became complete."""
+    def push(self, item: M, stale_before_ns: int | None = None) -> Step:
+        """Decode, pose and segment one input; the results that became complete (those of
+        scans stamped before ``stale_before_ns`` are dropped: :meth:`Segmenter.push`)."""
         self.counts["frames_in"] += 1
         t0 = perf_counter()
         try:
@@ -102,7 +103,7 @@ class StreamRunner(Generic[M]):
         t2 = perf_counter()
         self._stages[id(scan)] = {"decode": (t1 - t0) * 1e3, "pose": (t2 - t1) * 1e3}
         resets = seg.resets
-        results = seg.push(scan)
+        results = seg.push(scan, stale_before_ns)
         restarted = seg.resets != resets
         if restarted:
             self.counts[RESTART] += 1

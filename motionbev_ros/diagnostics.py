@@ -18,11 +18,12 @@ from typing import Any
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 
-COUNTERS = ("frames_in", "frames_out", "dropped_queue", "pose_failures", "bad_messages",
-            "empty_scans", "bad_odometry", "window_resets", "errors")
+COUNTERS = ("frames_in", "frames_out", "dropped_queue", "dropped_stale", "pose_failures",
+            "bad_messages", "empty_scans", "bad_odometry", "bad_intensity", "window_resets",
+            "errors")
 # Counters whose increase within a period makes the status WARN / ERROR.
-WARN_COUNTERS = ("dropped_queue", "pose_failures", "bad_messages", "empty_scans", "bad_odometry",
-                 "window_resets")
+WARN_COUNTERS = ("dropped_queue", "dropped_stale", "pose_failures", "bad_messages", "empty_scans",
+                 "bad_odometry", "bad_intensity", "window_resets")
 ERROR_COUNTERS = ("errors",)
 
 

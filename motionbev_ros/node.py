@@ -13,6 +13,7 @@ pose_source=odometry); out ``~/labeled``, ``~/moving``, ``~/static`` (PointCloud
 
 from __future__ import annotations
 
+import signal
 import sys
 import threading
 import time
@@ -36,6 +37,7 @@ from motionbev_core.outputs import result_clouds
 from motionbev_core.poses.source import OdometryPoses
 from motionbev_core.scan import Result
 from motionbev_core.segmenter import Segmenter
+from motionbev_core.stamps import stamp_to_ns
 from motionbev_core.stream import BAD_INPUT, EMPTY_SCAN, NO_POSE, RESTART, StreamEvent, StreamRunner
 from motionbev_ros.cloud_factory import byte_array, rclpy_cloud
 from motionbev_ros.diagnostics import NodeStats, ThrottledLog, diagnostic_array
@@ -44,8 +46,12 @@ from motionbev_ros.pose_input import node_pose_source, odometry_msg
 from motionbev_ros.qos import diagnostics_qos, odom_qos, output_qos, points_qos
 
 NODE_NAME = "motionbev"
+EXIT_WORKER_FAILED = 1
 EXIT_STARTUP_ERROR = 2
 WORKER_JOIN_S = 10.0
+# The worker gives up (and the process exits with EXIT_WORKER_FAILED, for respawn / systemd to
+# restart it) after this many scans in a row failed with an unexpected error.
+WORKER_MAX_FAILURES_IN_A_ROW = 10
 # The diagnostics counter of each StreamEvent kind.
 EVENT_COUNTERS = {BAD_INPUT: "bad_messages", EMPTY_SCAN: "empty_scans", NO_POSE: "pose_failures",
                   RESTART: "window_resets"}
@@ -97,6 +103,7 @@ class MotionBEVNode(Node):
         self._log = ThrottledLog(self.get_logger(), active=self.context.ok)
         self._queue = LatestQueue(p.queue_depth)
         self._stop = threading.Event()
+        self._newest_stamp_ns: int | None = None  # of the latest input cloud (label age)
         self._poses = node_pose_source(p, self.segmenter.cfg.model.num_threads)
         self._runner = StreamRunner(self.segmenter, self._poses, to_scan, self._on_event)
 
@@ -129,6 +136,7 @@ class MotionBEVNode(Node):
 
     def _on_points(self, msg: PointCloud2) -> None:
         self.stats.count("frames_in")
+        self._newest_stamp_ns = stamp_to_ns(msg.header.stamp)
         if self._queue.put((msg, time.monotonic())):
             self.stats.count("dropped_queue")
             self._log.warn("queue", "worker busy: dropped the oldest queued scan (queue_depth "
@@ -158,6 +166,8 @@ class MotionBEVNode(Node):
         info = {"mode": seg.cfg.motion.mode, "model": seg.model_name, "device": str(seg.device),
                 "pose_source": self.params.pose_source, "delay_frames": str(seg.delay_frames),
                 "points_topic": self.resolve_topic_name(self.params.points_topic)}
+        if (spacing := seg.window_spacing_s) is not None:  # 0.1 s is what the model knows
+            info["window_spacing_s"] = f"{spacing:.3f}"
         self._diag_pub.publish(diagnostic_array(
             report, name=f"{self.get_fully_qualified_name()}: segmentation",
             hardware_id=str(seg.device), info=info, stamp=self.get_clock().now().to_msg()))
@@ -165,31 +175,61 @@ class MotionBEVNode(Node):
     # --- worker thread ------------------------------------------------------------------------
 
     def _run(self) -> None:
-        try:
-            while not self._stop.is_set():
-                item = self._queue.get(timeout=0.1)
-                if item is not None:
-                    self._process(*item)
-        except BaseException as exc:  # a bug: keep the node up and report ERROR on diagnostics
-            if self._stop.is_set() or not self.context.ok():
-                return  # publishing raced with shutdown
-            self.stats.worker_error = f"{type(exc).__name__}: {exc}"
-            self.get_logger().fatal(f"worker stopped: {self.stats.worker_error}")
+        """Process queued scans. An unexpected error fails that scan only (counted in
+        ``errors``, logged); after WORKER_MAX_FAILURES_IN_A_ROW in a row, or on anything that
+        is not an Exception, the worker stops and takes the process down (exit code
+        EXIT_WORKER_FAILED) instead of leaving a node that labels nothing."""
+        failures = 0
+        while not self._stop.is_set():
+            item = self._queue.get(timeout=0.1)
+            if item is None:
+                continue
+            try:
+                self._process(*item)
+                failures = 0
+            except Exception as exc:  # noqa: BLE001 - one failing scan must not stop the node
+                if self._stop.is_set() or not self.context.ok():
+                    return  # publishing raced with shutdown
+                failures += 1
+                self.stats.count("errors")
+                self._log.warn("error", f"failed on a scan: {type(exc).__name__}: {exc}")
+                if failures >= WORKER_MAX_FAILURES_IN_A_ROW:
+                    self._give_up(f"{failures} scans in a row failed, the last with "
+                                  f"{type(exc).__name__}: {exc}")
+                    return
+            except BaseException as exc:  # SystemExit & co.: nothing sensible to go on with
+                self._give_up(f"{type(exc).__name__}: {exc}")
+                return
+
+    def _give_up(self, why: str) -> None:
+        """Report ERROR and shut the context down: ``main`` then exits EXIT_WORKER_FAILED."""
+        self.stats.worker_error = why
+        self.get_logger().fatal(f"worker stopped: {why}; exiting so that a supervisor "
+                                "(launch respawn, systemd) restarts the node")
+        self._publish_diagnostics()
+        self.context.try_shutdown()
 
     def _process(self, msg: PointCloud2, received: float) -> None:
-        try:
-            step = self._runner.push(msg)
-        except Exception as exc:  # one failing scan must not stop the node
-            self.stats.count("errors")
-            self._log.warn("error", f"failed on a scan: {type(exc).__name__}: {exc}")
-            return
+        seg, p = self.segmenter, self.params
+        stale_before = (self._newest_stamp_ns - int(p.max_label_age_s * 1e9)
+                        if p.max_label_age_s > 0 and self._newest_stamp_ns is not None else None)
+        stale, bad_intensity = seg.dropped_stale, seg.bad_intensity
+        step = self._runner.push(msg, stale_before_ns=stale_before)
+        if seg.dropped_stale != stale:
+            self.stats.count("dropped_stale", seg.dropped_stale - stale)
+            self._log.warn("stale", f"dropped {seg.dropped_stale - stale} label(s) older than "
+                           f"max_label_age_s {p.max_label_age_s} s (the worker is behind)")
+        if seg.bad_intensity != bad_intensity:
+            self.stats.count("bad_intensity", seg.bad_intensity - bad_intensity)
+            self._log.warn("intensity", f"{seg.bad_intensity - bad_intensity} points with a NaN "
+                           "or Inf intensity: fed to the network as 0")
         scan = step.scan
         if scan is None:
             return
         if self._odom_pub is not None and scan.pose is not None:
             self._odom_pub.publish(odometry_msg(scan.pose, msg.header, "odom", scan.frame_id))
         for result in step.results:
-            self._publish(result, scan.stamp_ns, received)
+            self._publish(result, self._newest_stamp_ns or scan.stamp_ns, received)
 
     def _on_event(self, event: StreamEvent) -> None:
         """A scan skipped by the runner, or a restart: count it and warn (throttled)."""
@@ -235,7 +275,9 @@ def _startup_error(text: str) -> int:
 
 def main(args: list[str] | None = None) -> int:
     """Entry point of ``ros2 run motionbev_ros motionbev_node``: exit 0 on Ctrl-C / SIGTERM,
-    2 with one line on stderr when the parameters or the model are unusable."""
+    1 when the worker could not go on (for respawn / systemd to restart the node), 2 with one
+    line on stderr when the parameters or the model are unusable."""
+    failed = False
     try:
         try:
             rclpy.init(args=args)
@@ -254,13 +296,20 @@ def main(args: list[str] | None = None) -> int:
                 raise
             # else: a callback or the wait set raced with the signal's context shutdown
         finally:
+            _ignore_stop_signals()  # a second Ctrl-C must not break into the clean-up
             node.close()
             node.destroy_node()
+            failed = node.stats.worker_error is not None
     except KeyboardInterrupt:
         pass
     finally:
         rclpy.try_shutdown()
-    return 0
+    return EXIT_WORKER_FAILED if failed else 0
+
+
+def _ignore_stop_signals() -> None:
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, signal.SIG_IGN)
 
 
 if __name__ == "__main__":
