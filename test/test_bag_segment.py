@@ -244,6 +244,25 @@ def test_failure_midway_leaves_no_output(tmp_path, frames, model_files, monkeypa
 # ---------------------------------------------------------------- topic / pose selection
 
 
+def test_a_segmented_bag_is_segmented_again(tmp_path, frames, model_files):
+    """Its clouds carry label / moving_prob and it has /mos/* topics: once refused whole."""
+    src = make_bag(tmp_path, "mcap", frames[:4])
+    first = tmp_path / "first"
+    _job(src, first, model_files, mode="no_delay", odom_topic=ODOM_TOPIC).run()
+    again = tmp_path / "again"
+    summary = _job(first, again, model_files, mode="no_delay", topic=MOS_TOPICS["labeled"],
+                   odom_topic=ODOM_TOPIC).run()
+    assert (summary.frames_in, summary.frames_out, summary.failed) == (4, 4, 0)
+    assert summary.replaced_topics == tuple(sorted(MOS_TOPICS.values()))
+    assert any("replaced by this run's output" in w for w in summary.warnings)
+    for key, topic in MOS_TOPICS.items():
+        msgs = _messages(again, topic)
+        assert len(msgs) == 4, key
+    for _, msg in _messages(again, MOS_TOPICS["labeled"]):
+        assert [f.name for f in msg.fields].count("label") == 1
+    assert len(_messages(again, CLOUD_TOPIC)) == 4  # the other topics are still copied
+
+
 def test_topic_selection(tmp_path, frames):
     src = make_bag(tmp_path, "ros1", frames[:2], cloud_topics=(CLOUD_TOPIC, "/points2"))
     with BagReader(src) as reader:

@@ -136,6 +136,7 @@ def _print_bag_summary(s: BagSummary) -> None:
         ("unknown", f"{s.unknown_pct:.2f} %"),
         ("messages copied", str(s.messages_copied)),
         ("window resets", str(s.segmenter_resets)),
+        ("NaN/Inf intensities", str(s.bad_intensity)),
         ("wall time", f"{s.wall_s:.1f} s"),
     ]
     for key, value in rows:

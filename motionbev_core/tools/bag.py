@@ -10,6 +10,10 @@ CDR, see ``datasets.rosbag``) plus, per labelled scan:
   (static optionally includes the finite points outside the grid);
 - ``/mos/odometry`` (with KISS-ICP only): the pose used for the scan.
 
+A bag that already has these topics (a segmented bag segmented again) loses its old ones: they
+are replaced by this run's, with a warning. Input clouds with ``label`` / ``moving_prob`` fields
+are labelled again, the old fields replaced (``outputs.without_output_fields``).
+
 Each is stamped with the scan's own header stamp, as bag time and header. Poses come from an
 odometry topic (nav_msgs/Odometry or geometry_msgs/PoseStamped, interpolated at the cloud stamp
 by :class:`PoseInterpolator`; the odometry child frame is moved to the cloud frame with
@@ -84,6 +88,8 @@ class BagSummary:
     unknown: int = 0
     messages_copied: int = 0
     segmenter_resets: int = 0
+    bad_intensity: int = 0   # points with a NaN / Inf intensity (fed to the network as 0)
+    replaced_topics: tuple[str, ...] = ()  # input topics named like our outputs: not copied
     wall_s: float = 0.0
     stage_ms: dict[str, list[float]] = field(default_factory=dict)
     reasons: Counter[str] = field(default_factory=Counter)
@@ -141,8 +147,10 @@ def _select(reader: BagReader, candidates: list[str], topic: str | None, what: s
 
 
 def select_cloud_topic(reader: BagReader, topic: str | None) -> str:
-    """The PointCloud2 topic to segment: ``topic`` if given, else the only one in the bag."""
-    candidates = [t for t in reader.topics_of_type(POINTCLOUD2) if t not in MOS_TOPICS.values()]
+    """The PointCloud2 topic to segment: ``topic`` if given (one of ours too: a segmented
+    bag's ``/mos/labeled``), else the only one in the bag that is not one of our outputs."""
+    candidates = [t for t in reader.topics_of_type(POINTCLOUD2)
+                  if topic is not None or t not in MOS_TOPICS.values()]
     topics = _listing(list(dict.fromkeys(t.topic for t in reader.topics)))
     return _select(reader, candidates, topic, "PointCloud2", "--topic",
                    f"no sensor_msgs/msg/PointCloud2 topic in the bag (topics: {topics})")
@@ -282,10 +290,11 @@ class BagSegmentJob:
         with BagReader(self.input) as reader:
             summary.kind = reader.kind
             summary.cloud_topic = select_cloud_topic(reader, self.topic)
-            taken = sorted({t.topic for t in reader.topics} & self._output_topics())
-            if taken:
-                raise BagError(f"{self.input}: already has {', '.join(taken)} (a segmented "
-                               "bag?); segment the original recording")
+            summary.replaced_topics = tuple(sorted({t.topic for t in reader.topics}
+                                                   & self._output_topics()))
+            if summary.replaced_topics:  # a segmented bag segmented again
+                summary.warnings.append(f"{', '.join(summary.replaced_topics)} of the input "
+                                        "are replaced by this run's output (not copied)")
             if warning := uncopyable_warning(reader):
                 summary.warnings.append(warning)
             poses = self._pose_source(reader, summary)
@@ -296,6 +305,7 @@ class BagSegmentJob:
                            custom_data=self._custom_data(summary)) as writer:
                 _Run(self, reader, writer, segmenter, poses, summary, progress).all()
             summary.segmenter_resets = segmenter.resets
+            summary.bad_intensity = segmenter.bad_intensity
         summary.wall_s = time.perf_counter() - start
         return summary
 
@@ -326,7 +336,7 @@ class _Run:
         self.stream = StreamRunner(segmenter, poses, self._decode, summary.count_problem)
         self.store = jazzy_typestore()
         self.factory = rosbags_factory(self.store)
-        self.copies = copy_connections(reader, writer)
+        self.copies = copy_connections(reader, writer, skip=summary.replaced_topics)
         self.mos = {key: writer.connection(TopicSpec.from_typestore(topic, POINTCLOUD2,
                                                                     self.store))
                     for key, topic in MOS_TOPICS.items()}
