@@ -203,9 +203,9 @@ def _recording_push(node) -> list:
     pushed = []
     push = node.segmenter.push
 
-    def record(scan):
+    def record(scan, stale_before_ns=None):
         pushed.append(scan)
-        return push(scan)
+        return push(scan, stale_before_ns)
 
     node.segmenter.push = record
     return pushed

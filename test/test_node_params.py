@@ -47,7 +47,7 @@ def test_every_mapped_parameter_is_a_schema_field_with_its_default_and_choices()
         annotation = P.schema_field(path).annotation
         if typing.get_origin(annotation) is typing.Literal:
             assert P.PARAM_FIELDS[name].metadata["choices"] == typing.get_args(annotation), name
-    assert P.PARAM_FIELDS["mode"].metadata["choices"] == ("delayed", "no_delay")
+    assert P.PARAM_FIELDS["mode"].metadata["choices"] == ("delayed", "no_delay", "causal")
 
 
 def test_every_runtime_config_field_has_a_parameter():
@@ -68,7 +68,7 @@ def test_descriptors_read_only_except_the_dynamic_ones():
     fp = P.descriptor("pose_wait_s").floating_point_range[0]
     assert (fp.from_value, fp.to_value) == (0.0, 10.0)
     assert "motion.mode" in P.descriptor("mode").description
-    assert P.descriptor("mode").additional_constraints == "one of: delayed, no_delay"
+    assert P.descriptor("mode").additional_constraints == "one of: delayed, no_delay, causal"
 
 
 def test_build_config_maps_parameters_onto_the_preset():

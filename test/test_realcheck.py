@@ -83,9 +83,9 @@ def test_kitti_tool_takes_kiss_icp_poses():
     poses: list[np.ndarray] = []
     push = seg.push
 
-    def record(scan):
+    def record(scan, stale_before_ns=None):
         poses.append(scan.pose)
-        return push(scan)
+        return push(scan, stale_before_ns)
 
     seg.push = record
     seq = KittiSequence(seq_dir)
