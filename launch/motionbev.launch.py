@@ -29,6 +29,8 @@ def generate_launch_description() -> LaunchDescription:
         "rviz": ("false", "also start rviz2 with the installed config/motionbev.rviz"),
         "rviz_config": (os.path.join(share, "config", "motionbev.rviz"), "RViz config file"),
         "fixed_frame": ("base_link", "RViz fixed frame (the cloud frame when there is no TF)"),
+        "respawn": ("true", "restart the node 2 s after it exits (exit code 1: its worker "
+                            "could not go on)"),
     }
     config = {name: LaunchConfiguration(name) for name in args}
     sim_time = {"use_sim_time": ParameterValue(config["use_sim_time"], value_type=bool)}
@@ -41,6 +43,8 @@ def generate_launch_description() -> LaunchDescription:
         remappings=[("points", config["points"]), ("odom", config["odom"])],
         output="screen",
         emulate_tty=True,
+        respawn=config["respawn"],
+        respawn_delay=2.0,
     )
     rviz = Node(
         package="rviz2",

@@ -338,7 +338,7 @@ def test_a_labelled_cloud_is_labelled_again():
     clouds = result_clouds(Result(scan=scan, label=label, moving_prob=prob), factory)
     out = decode(clouds["labeled"])
     names = tuple(n for n, *_ in XYZI)
-    assert out.records.dtype.names == (*names, "label", "moving_prob")
+    assert out.records.dtype.names == (*names, "label", "moving_prob", "rgb")
     np.testing.assert_array_equal(out.records["label"], label)
     np.testing.assert_array_equal(bits(out.records["moving_prob"]), bits(prob))
     for name in ("moving", "static"):
