@@ -303,7 +303,8 @@ def main(args: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         pass
     finally:
-        rclpy.try_shutdown()
+        rclpy.try_shutdown()  # restores the handlers rclpy replaced: ignore them again
+        _ignore_stop_signals()
     return EXIT_WORKER_FAILED if failed else 0
 
 

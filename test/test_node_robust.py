@@ -3,6 +3,7 @@ cannot go on, and stale labels under overload."""
 
 from __future__ import annotations
 
+import signal
 import subprocess
 import sys
 import time
@@ -20,6 +21,8 @@ from helpers.ros import (
     node_env,
     publish_sequence,
     ros_args,
+    start_node,
+    stop_node,
     street_sequence,
 )
 from sensor_msgs.msg import PointCloud2
@@ -160,3 +163,25 @@ def test_stale_labels_are_dropped_and_counted(models):
     labeled, totals = _run(params, seq.clouds, wait_for=1, timeout=5.0)
     assert labeled == []
     assert totals["dropped_stale"] == 10 - 7 and totals["frames_out"] == 0
+
+
+def test_double_sigint_exits_cleanly(models):
+    domain = free_domain_id()
+    proc = start_node(domain, {"mode": "no_delay", "model_path": models["no_delay"],
+                               **LOSSLESS})
+    part = Participant(domain)
+    try:
+        pub = part.publisher(PointCloud2, "/points")
+        deadline = time.monotonic() + 60
+        while pub.get_subscription_count() == 0 and time.monotonic() < deadline:
+            assert proc.poll() is None, proc.communicate()
+            time.sleep(0.1)
+        publish_sequence(pub, street_sequence(frames=3).clouds)
+        proc.send_signal(signal.SIGINT)
+        time.sleep(0.05)
+        returncode, _, err = stop_node(proc, signal.SIGINT)
+    finally:
+        part.close()
+        stop_node(proc, signal.SIGKILL)
+    assert returncode == 0, err
+    assert "Traceback" not in err and "KeyboardInterrupt" not in err, err
