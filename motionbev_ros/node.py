@@ -103,7 +103,8 @@ class MotionBEVNode(Node):
         self._log = ThrottledLog(self.get_logger(), active=self.context.ok)
         self._queue = LatestQueue(p.queue_depth)
         self._stop = threading.Event()
-        self._newest_stamp_ns: int | None = None  # of the latest input cloud (label age)
+        self._newest_stamp_ns: int | None = None     # of the latest input cloud (label age)
+        self._published_stamp_ns: int | None = None  # of the latest published result
         self._poses = node_pose_source(p, self.segmenter.cfg.model.num_threads)
         self._runner = StreamRunner(self.segmenter, self._poses, to_scan, self._on_event)
 
@@ -168,6 +169,9 @@ class MotionBEVNode(Node):
                 "points_topic": self.resolve_topic_name(self.params.points_topic)}
         if (spacing := seg.window_spacing_s) is not None:  # 0.1 s is what the model knows
             info["window_spacing_s"] = f"{spacing:.3f}"
+        newest, published = self._newest_stamp_ns, self._published_stamp_ns
+        if newest is not None and published is not None:  # what max_label_age_s bounds
+            info["label_age_s"] = f"{(newest - published) * 1e-9:.3f}"
         self._diag_pub.publish(diagnostic_array(
             report, name=f"{self.get_fully_qualified_name()}: segmentation",
             hardware_id=str(seg.device), info=info, stamp=self.get_clock().now().to_msg()))
@@ -229,7 +233,7 @@ class MotionBEVNode(Node):
         if self._odom_pub is not None and scan.pose is not None:
             self._odom_pub.publish(odometry_msg(scan.pose, msg.header, "odom", scan.frame_id))
         for result in step.results:
-            self._publish(result, self._newest_stamp_ns or scan.stamp_ns, received)
+            self._publish(result, scan.stamp_ns, received)
 
     def _on_event(self, event: StreamEvent) -> None:
         """A scan skipped by the runner, or a restart: count it and warn (throttled)."""
@@ -248,6 +252,7 @@ class MotionBEVNode(Node):
         timings = {**result.timings_ms, "publish": (time.perf_counter() - t0) * 1e3}
         self.stats.record_output(timings, (time.monotonic() - received) * 1e3,
                                  (newest_stamp_ns - scan.stamp_ns) * 1e-9)
+        self._published_stamp_ns = scan.stamp_ns
 
     # --- lifecycle ----------------------------------------------------------------------------
 
