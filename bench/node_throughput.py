@@ -1,7 +1,8 @@
 """Node throughput: the installed motionbev_node fed a 120k-point HDL-64 stream over loopback DDS.
 
     PYTHONPATH=. python bench/node_throughput.py [--rate 10] [--duration 60] \
-        [--modes delayed no_delay] [--frames 40] [-p num_threads=2 ...]
+        [--modes delayed no_delay] [--frames 40] [-p num_threads=2 ...] \
+        [--model delayed=A.pt --model no_delay=B.pt]
 
 ``--frames`` simulated HDL-64 sweeps (motionbev_core.sim, ~120k points) are played forwards and
 backwards (poses stay continuous) for ``--duration`` s at ``--rate`` Hz, each cloud stamped with
@@ -209,7 +210,9 @@ def run_mode(mode: str, frames: list[Frame], msgs: list[PointCloud2], args: argp
              params: dict[str, object]) -> ModeResult:
     domain = free_domain_id()
     bench = Bench(domain)
-    node = start_node(domain, {"mode": mode, **params})
+    models = dict(item.split("=", 1) for item in args.model)
+    node = start_node(domain, {"mode": mode, **params,
+                               **({"model_path": models[mode]} if mode in models else {})})
     result = ModeResult(mode)
     try:
         bench.wait_connected(node)
@@ -287,6 +290,8 @@ def main() -> None:
     parser.add_argument("--seed", type=int, default=7)
     parser.add_argument("--settle", type=float, default=3.0, help="s after DDS match")
     parser.add_argument("--drain", type=float, default=3.0, help="s after the last scan")
+    parser.add_argument("--model", action="append", default=[], metavar="MODE=PATH",
+                        help="model file for a mode (default: the bundled one)")
     parser.add_argument("-p", dest="params", action="append", default=[],
                         help="node parameter key=value (repeatable), e.g. -p num_threads=1")
     args = parser.parse_args()

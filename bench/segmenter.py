@@ -1,6 +1,6 @@
 """End-to-end Segmenter timing per stage on simulated HDL-64 scans (~120k points).
 
-    PYTHONPATH=. python bench/segmenter.py [--threads 2] [--frames 30] [--archs A B]
+    PYTHONPATH=. python bench/segmenter.py [--threads 2] [--frames 30] [--archs A B] [--authors]
 
 For each architecture: a model file (the bundled one for motionbev-lite when present, else
 random weights: timing does not depend on the weights) runs in a Segmenter over a simulated
@@ -8,6 +8,13 @@ street (delayed mode, 8 motion channels). Stages come from Result.timings_ms (fe
 MotionWindow, preprocess = PolarGrid projection, network = the TorchScript forward); the network
 is then split into PointNet (+ column max, compression, scatter), U-Net and head with the eager
 module on the same scan. Also prints parameters and FLOPs (torch.utils.flop_counter).
+
+``--authors``: for the reference architecture (``motionbev``), after each scan's push the same
+scan also runs through a stand-in for the authors' network forward: the eager module (BatchNorm
+not folded) with their pre-processing - ``torch.unique(dim=0)`` of the (batch, rho, phi) rows,
+a scatter max over all points at once (``scatter_reduce``, for their ``torch_scatter``), dense
+BEV images, the dense 1x1 head over every cell and a per-point gather. Prints the ratio of the
+Segmenter's total (features + preprocess + network) to that forward, per scan, median.
 """
 
 from __future__ import annotations
@@ -65,11 +72,54 @@ def split_network(net: MotionBEVNet, feat: torch.Tensor, motion: torch.Tensor,
     return {"pointnet": (t1 - t0) * 1e3, "unet": (t2 - t1) * 1e3, "head": (t3 - t2) * 1e3}
 
 
+def time_authors(net: MotionBEVNet, seg: Segmenter, points: np.ndarray) -> float:
+    """ms of :func:`authors_forward` on a scan's in-grid points (motion channels zero)."""
+    proj = seg.grid.project(points[:, :3], points[:, 3])
+    sel = proj.in_grid
+    feat, index = torch.from_numpy(proj.features[sel]), torch.from_numpy(proj.index[sel])
+    motion = torch.zeros(len(index), net.motion_channels)
+    with torch.inference_mode():
+        t0 = time.perf_counter()
+        authors_forward(net, feat, motion, index)
+        return (time.perf_counter() - t0) * 1e3
+
+
+def authors_forward(net: MotionBEVNet, feat: torch.Tensor, motion: torch.Tensor,
+                    index: torch.Tensor) -> torch.Tensor:
+    """Per-point logits as the authors' forward computes them (see the module docstring)."""
+    h, w, z = net.grid_rho, net.grid_phi, net.grid_z
+    rows = torch.cat([torch.zeros_like(index[:, :1]), index[:, :2]], dim=1)
+    unq, inv = torch.unique(rows, return_inverse=True, dim=0)
+    values = torch.cat([net.pt_model_in(feat), motion], dim=1)
+    pooled = values.new_zeros(len(unq), values.size(1)).scatter_reduce(
+        0, inv.unsqueeze(1).expand(-1, values.size(1)), values, "amax", include_self=False)
+    d = net.point_dim
+    images = []
+    for part in (net.fea_compression(pooled[:, :d]), pooled[:, d:]):
+        dense = part.new_zeros(1, h, w, part.size(1))
+        dense[unq[:, 0], unq[:, 1], unq[:, 2]] = part
+        images.append(dense.permute(0, 3, 1, 2).contiguous())
+    u = net.BEV_model.network
+    m0 = u.res_inc(images[1])
+    m1 = u.res_down1(m0)
+    m2 = u.res_down2(m1)
+    m3 = u.res_down3(m2)
+    a0 = u.CGM0(u.inc(images[0]), m0)
+    a1 = u.CGM1(u.down1(a0), m1)
+    a2 = u.CGM2(u.down2(a1), m2)
+    a3 = u.CGM3(u.down3(a2), m3)
+    x = u.up0(u.up1(u.up2(u.up3(u.down4(a3), a3), a2), a1), a0)
+    head = u.outc.conv(x).view(1, z, 2, h, w).permute(0, 2, 3, 4, 1)   # [1, 2, H, W, Z]
+    return head[0, :, index[:, 0], index[:, 1], index[:, 2]].t()
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--threads", type=int, default=2)
     parser.add_argument("--frames", type=int, default=30)
     parser.add_argument("--archs", nargs="+", default=["motionbev", "motionbev-lite"])
+    parser.add_argument("--authors", action="store_true",
+                        help="also time the authors' forward stand-in (reference arch)")
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
     frames = list(simulate_sequence(args.frames, "hdl64", seed=7, scenario="cruise"))
@@ -84,7 +134,10 @@ def main() -> None:
             seg = Segmenter(cfg, path)
             seg.warmup()
             stages: dict[str, list[float]] = {}
-            wall = []
+            wall, authors = [], []
+            arch = seg.predictor.model.arch
+            net = MotionBEVNet(arch).eval()
+            standin = args.authors and arch.name == "motionbev"
             for f in frames:
                 scan = Scan(xyz=f.points[:, :3], intensity=f.points[:, 3], stamp_ns=f.stamp_ns,
                             pose=f.pose)
@@ -94,8 +147,12 @@ def main() -> None:
                 for r in results:
                     for k, v in r.timings_ms.items():
                         stages.setdefault(k, []).append(v)
-            arch = seg.predictor.model.arch
-            net = MotionBEVNet(arch).eval()
+                if standin and results:
+                    authors.append(results[-1].timings_ms["total"]
+                                   / time_authors(net, seg, f.points))
+            if authors:
+                print(f"{arch_name}: Segmenter total / authors' forward stand-in, same scans: "
+                      f"median {np.median(authors):.2f}x ({len(authors)} scans)")
             f = frames[len(frames) // 2]
             proj = seg.grid.project(f.points[:, :3], f.points[:, 3])
             sel = proj.in_grid
