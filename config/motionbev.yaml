@@ -23,7 +23,7 @@
     max_gap_s: 1.0                  # larger stamp gaps / going back restart the window
     model_path: ""                  # TorchScript model file; "" = bundled default for the mode
     device: cpu                     # cpu | cuda | auto                              (model.device)
-    num_threads: 2                  # torch CPU threads                         (model.num_threads)
+    num_threads: 2                  # torch threads = cores the node has alone; 1 if shared (model.num_threads)
 
     # --- outputs (read-only unless marked) ---
     output_depth: 10                # reliable, keep last N

@@ -101,7 +101,10 @@ class NodeParams:
     model_path: str = _schema_param(
         "model.path", "TorchScript model file; empty: the bundled default for the mode")
     device: str = _schema_param("model.device", "torch device")
-    num_threads: int = _schema_param("model.num_threads", "torch CPU threads", bounds=(1, 256))
+    num_threads: int = _schema_param(
+        "model.num_threads", "torch CPU threads of the worker (the node adds one DDS executor "
+        "thread, mostly waiting): the cores the node has to itself, 2 on a 2-core machine; 1 "
+        "when other busy processes share the cores", bounds=(1, 256))
     queue_depth: int = _param(
         1, "scans waiting for the worker; when full the oldest is dropped (newest wins)",
         bounds=(1, 100))
