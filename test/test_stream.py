@@ -160,7 +160,7 @@ def test_bad_and_empty_inputs_are_skipped_and_the_stream_goes_on():
 def test_segmenter_errors_are_not_swallowed(monkeypatch):
     runner, _ = _runner("no_delay", ScriptedPoses())
 
-    def broken(scan):
+    def broken(scan, stale_before_ns=None):
         raise RuntimeError("boom")
 
     monkeypatch.setattr(runner.segmenter, "push", broken)
