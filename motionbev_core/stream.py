@@ -25,7 +25,7 @@ from typing import Generic, TypeVar
 
 from motionbev_core.errors import MotionBEVError, PoseError, PoseUnavailable, ScanError
 from motionbev_core.poses.source import PoseSource
-from motionbev_core.scan import Result, Scan, check_pose
+from motionbev_core.scan import Result, Scan
 from motionbev_core.segmenter import Segmenter
 from motionbev_core.stamps import split_stamp
 
@@ -97,7 +97,7 @@ class StreamRunner(Generic[M]):
         if seg.is_time_jump(scan.stamp_ns):
             self.poses.reset()  # the Segmenter restarts its window for the same reason
         try:
-            scan.pose = check_pose(self.poses.pose(scan))
+            scan.pose = self.poses.pose(scan)
         except (PoseUnavailable, PoseError, ScanError) as exc:
             return self._skip(NO_POSE, f"dropped the scan at {_stamp(scan)}: no pose ({exc})", exc)
         t2 = perf_counter()

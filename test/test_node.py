@@ -374,9 +374,11 @@ def test_stamp_going_back_restarts_the_window(models, capfd):
         # Let the worker catch up first: a restarted pose buffer would strand queued old scans.
         part.wait_for(lambda: node.node.stats.totals["frames_out"] == K - DELAY, 30)
         publish_sequence(clouds, seq.clouds[:replay], odom, seq.odometry[:replay])
+        # (frames_in counts arrivals: wait until the worker has pushed every replayed scan too)
         diag = part.wait_diagnostics(lambda d: d.get("frames_in") == str(K + replay)
-                                     and d.get("frames_out") == str(K), 30)
-        assert diag["window_resets"] == "1" and diag["window_fill"] == str(replay)
+                                     and d.get("frames_out") == str(K)
+                                     and d.get("window_fill") == str(replay), 30)
+        assert diag["window_resets"] == "1"
         labeled = part.messages(OUTPUTS[0])
         assert [stamp_to_ns(m.header.stamp) for m in labeled] == seq.stamps
         logged = "".join(capfd.readouterr())

@@ -17,7 +17,7 @@ import numpy as np
 from motionbev_core.errors import PoseUnavailable
 from motionbev_core.poses.interpolate import PoseInterpolator, PoseNotYetAvailable, pose_from_msg
 from motionbev_core.poses.kiss_icp import KissIcpOdometry
-from motionbev_core.scan import Scan
+from motionbev_core.scan import Scan, check_pose
 from motionbev_core.stamps import NS_PER_S
 
 
@@ -27,7 +27,8 @@ class PoseSource(Protocol):
     name: str
 
     def pose(self, scan: Scan) -> np.ndarray:
-        """The pose of ``scan``; PoseUnavailable, PoseError or ScanError when there is none."""
+        """The pose of ``scan``, a checked rigid transform (:func:`~motionbev_core.scan.check_pose`
+        or built from checked ones); PoseUnavailable, PoseError or ScanError when there is none."""
         ...
 
     def reset(self) -> None:
@@ -103,7 +104,7 @@ class KissIcpPoses:
         self.odometry = KissIcpOdometry(max_threads=num_threads)
 
     def pose(self, scan: Scan) -> np.ndarray:
-        return self.odometry.register(scan.xyz, scan.time)
+        return check_pose(self.odometry.register(scan.xyz, scan.time))
 
     def reset(self) -> None:
         self.odometry.reset()
@@ -116,6 +117,7 @@ class GroundTruthPoses:
     name = "gt"
 
     def pose(self, scan: Scan) -> np.ndarray:
+        """``scan.pose`` (checked when the Scan was built)."""
         if scan.pose is None:
             raise PoseUnavailable(f"scan at stamp {scan.stamp_ns} ns has no ground-truth pose")
         return scan.pose
