@@ -23,6 +23,8 @@ class Scan:
     input record array (every input field, input order), carried to the outputs.
     ``header`` is an opaque object (e.g. a ROS header) that outputs copy. ``time`` holds
     per-point seconds since the start of the sweep when the driver provides them (deskewing).
+    ``timings_ms``: ms of the stages before the Segmenter (the stream runner's decode and pose),
+    carried to the scan's Result.
     """
 
     xyz: np.ndarray
@@ -33,6 +35,7 @@ class Scan:
     pose: np.ndarray | None = None
     header: Any = None
     time: np.ndarray | None = None
+    timings_ms: dict[str, float] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         self.xyz = np.asarray(self.xyz)

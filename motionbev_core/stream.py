@@ -78,7 +78,6 @@ class StreamRunner(Generic[M]):
         self.decode = decode
         self.report = report
         self.counts: Counter[str] = Counter()
-        self._stages: dict[int, dict[str, float]] = {}  # id(scan) -> its decode / pose ms
 
     def push(self, item: M, stale_before_ns: int | None = None) -> Step:
         """Decode, pose and segment one input; the results that became complete (those of
@@ -101,7 +100,7 @@ class StreamRunner(Generic[M]):
         except (PoseUnavailable, PoseError, ScanError) as exc:
             return self._skip(NO_POSE, f"dropped the scan at {_stamp(scan)}: no pose ({exc})", exc)
         t2 = perf_counter()
-        self._stages[id(scan)] = {"decode": (t1 - t0) * 1e3, "pose": (t2 - t1) * 1e3}
+        scan.timings_ms.update(decode=(t1 - t0) * 1e3, pose=(t2 - t1) * 1e3)
         resets = seg.resets
         results = seg.push(scan, stale_before_ns)
         restarted = seg.resets != resets
@@ -118,8 +117,7 @@ class StreamRunner(Generic[M]):
 
     def _finish(self, results: list[Result]) -> list[Result]:
         for result in results:
-            stages = self._stages.pop(id(result.scan), {})
-            result.timings_ms = {**stages, **result.timings_ms}
+            result.timings_ms = {**result.scan.timings_ms, **result.timings_ms}
         self.counts["frames_out"] += len(results)
         return results
 
