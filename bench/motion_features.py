@@ -21,6 +21,7 @@ import torch  # noqa: E402
 
 from motionbev_core.config import GridConfig, MotionConfig  # noqa: E402
 from motionbev_core.motion import MotionWindow  # noqa: E402
+from motionbev_core.motion_kernels import span_into, warm_up  # noqa: E402
 
 SENSOR_HEIGHT = 1.73
 # static boxes (x0, y0, z0, x1, y1, z1) in world: two building rows, end walls, parked cars
@@ -99,6 +100,11 @@ def reduction_backends(keys: np.ndarray, z: np.ndarray, size: int) -> dict[str, 
     """Ways to get per-cell max and min of z over int64 keys."""
     tkeys, tz = torch.from_numpy(keys), torch.from_numpy(z)
 
+    def compiled() -> None:
+        bounds = np.empty((size, 2), np.float32)
+        bounds[:, 0], bounds[:, 1] = -np.inf, np.inf
+        span_into(keys, z, bounds)
+
     def numpy_at() -> None:
         top = np.full(size, -np.inf, np.float32)
         bottom = np.full(size, np.inf, np.float32)
@@ -118,7 +124,8 @@ def reduction_backends(keys: np.ndarray, z: np.ndarray, size: int) -> dict[str, 
         np.full(size, 0, np.float32)[k[np.r_[edge - 1, len(k) - 1]]] = zs[np.r_[edge - 1, -1]]
         np.full(size, 0, np.float32)[k[np.r_[0, edge]]] = zs[np.r_[0, edge]]
 
-    return {"numpy ufunc.at (used)": numpy_at, "torch scatter_reduce": torch_scatter,
+    return {"numba span_into (used)": compiled, "numpy ufunc.at": numpy_at,
+            "torch scatter_reduce": torch_scatter,
             "numpy lexsort": numpy_sort}
 
 
@@ -128,6 +135,7 @@ def main() -> None:
     parser.add_argument("--warmup", type=int, default=10)
     args = parser.parse_args()
     torch.set_num_threads(1)
+    warm_up()
     seq = synthetic_sequence(args.frames + args.warmup)
     points = np.mean([len(xyz) for xyz, _ in seq])
     print(f"{len(seq)} synthetic scans, {points:,.0f} points each on average, "

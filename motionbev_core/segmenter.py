@@ -28,6 +28,7 @@ from motionbev_core.model.modelfile import (
     with_model_geometry,
 )
 from motionbev_core.motion import MotionOutput, MotionWindow, is_time_jump
+from motionbev_core.motion_kernels import warm_up as warm_up_motion
 from motionbev_core.scan import LABEL_UNKNOWN, Result, Scan
 
 WEIGHTS_DIR = Path(__file__).resolve().parent / "weights"
@@ -188,7 +189,8 @@ class Segmenter:
 
     def warmup(self, runs: int = 2) -> None:
         """Label a dummy scan so the first real scans are not slow (TorchScript optimises on
-        its first calls). Leaves the window untouched."""
+        its first calls) and compile the motion window's loops. Leaves the window untouched."""
+        warm_up_motion()
         rng = np.random.default_rng(0)
         n = 2048
         rho = rng.uniform(self.cfg.grid.rho_min, self.cfg.grid.rho_max, n)
