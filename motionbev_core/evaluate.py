@@ -98,7 +98,7 @@ class MosReport:
 
     def to_rows(self) -> list[tuple[str, ...]]:
         """Table rows, header (TABLE_COLUMNS) first: per convention, overall then each band."""
-        rows = [TABLE_COLUMNS]
+        rows: list[tuple[str, ...]] = [TABLE_COLUMNS]
         for name, sc in self.scores.items():
             confs = [sc.confusion, *sc.band_confusion]
             ious = [sc.iou_moving, *sc.band_iou_moving]

@@ -16,7 +16,8 @@ def byte_array(data: np.ndarray) -> array.array:
     """``array.array('B')`` filled from the buffer: assigning a numpy array to an rclpy
     message field is orders of magnitude slower."""
     buf = array.array("B")
-    buf.frombytes(memoryview(np.ascontiguousarray(data)).cast("B"))
+    # an ndarray is a buffer; numpy's stubs declare it only for Python >= 3.12
+    buf.frombytes(memoryview(np.ascontiguousarray(data)).cast("B"))  # type: ignore[arg-type]
     return buf
 
 

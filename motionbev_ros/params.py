@@ -37,7 +37,9 @@ def schema_field(path: str) -> Any:
     model: type[BaseModel] = MotionBEVConfig
     *parents, leaf = path.split(".")
     for part in parents:
-        model = model.model_fields[part].annotation
+        section = model.model_fields[part].annotation
+        assert isinstance(section, type) and issubclass(section, BaseModel), path
+        model = section
     return model.model_fields[leaf]
 
 
@@ -158,7 +160,10 @@ def descriptor(name: str) -> ParameterDescriptor:
 
 def default_of(name: str) -> Any:
     f = PARAM_FIELDS[name]
-    return f.default if f.default is not MISSING else f.default_factory()
+    if f.default is not MISSING:
+        return f.default
+    assert callable(f.default_factory), f"parameter {name} has no default"
+    return f.default_factory()
 
 
 def declare(node: Any) -> NodeParams:

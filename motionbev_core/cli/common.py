@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import warnings
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
 from pathlib import Path
 from typing import TYPE_CHECKING, Annotated, Literal, NoReturn
@@ -135,7 +135,7 @@ def stage_table(title: str, stage_ms: dict[str, list[float]]) -> Table:
     return table
 
 
-def rows_table(title: str, rows: list[list[object]]) -> Table:
+def rows_table(title: str, rows: Sequence[Sequence[object]]) -> Table:
     """A table whose first row is the header."""
     table = Table(title=title)
     for col in rows[0]:

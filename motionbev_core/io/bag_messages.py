@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, get_args
 
 import numpy as np
 from rosbags.interfaces import (
@@ -20,8 +20,8 @@ from motionbev_core.transforms import quat_from_matrix
 
 POINTCLOUD2 = "sensor_msgs/msg/PointCloud2"
 ODOMETRY = "nav_msgs/msg/Odometry"
-STORAGES: dict[StorageName, StoragePlugin] = {"mcap": StoragePlugin.MCAP,
-                                              "sqlite3": StoragePlugin.SQLITE3}
+STORAGES: dict[str, StoragePlugin] = {name: StoragePlugin[name.upper()]
+                                      for name in get_args(StorageName)}
 HEADER = "std_msgs/msg/Header"
 
 

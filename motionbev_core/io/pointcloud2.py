@@ -13,7 +13,7 @@ Validity: a point is valid iff x, y and z are finite and not exactly (0, 0, 0). 
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from typing import Any, Protocol
 
@@ -374,8 +374,9 @@ def _datatype_of(dtype: np.dtype, name: str) -> int:
 
 def _specs_of_dtype(dtype: np.dtype) -> list[FieldSpec]:
     specs = []
-    for name in dtype.names:
-        fdt, offset = dtype.fields[name][:2]
+    fields: Mapping[str, tuple] = dtype.fields or {}   # callers pass structured dtypes only
+    for name in dtype.names or ():
+        fdt, offset = fields[name][:2]
         if fdt.base.names is not None or len(fdt.shape) > 1:
             raise CloudFormatError(f"field '{name}' has nested dtype {fdt}")
         count = fdt.shape[0] if fdt.shape else 1
@@ -392,7 +393,7 @@ def _copy_records(records: np.ndarray, out: np.ndarray) -> None:
         raw = np.ascontiguousarray(records).view(np.uint8).reshape(len(records), step)
         out.view(np.uint8).reshape(len(out), out.dtype.itemsize)[:, :step] = raw
     else:
-        for name in records.dtype.names:
+        for name in records.dtype.names or ():
             out[name] = records[name]
 
 

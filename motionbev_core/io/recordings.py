@@ -25,6 +25,7 @@ import sqlite3
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -95,7 +96,7 @@ def azimuth_rings(xyz: np.ndarray, min_points: int = 100) -> np.ndarray:
     phi = np.arctan2(xyz[:, 1], xyz[:, 0])
     starts = np.zeros(len(xyz), dtype=np.uint16)
     last = -min_points
-    for i in np.flatnonzero(np.diff(phi) < -np.pi) + 1:
+    for i in (np.flatnonzero(np.diff(phi) < -np.pi) + 1).tolist():
         if i - last >= min_points:
             starts[i] = 1
             last = i
@@ -110,6 +111,7 @@ def read_kitti_sequence(seq_dir: Path | str, name: str = "kitti", sensor: str = 
     """A SemanticKITTI-layout folder (``velodyne/`` and optional ``labels/``); with poses.txt and
     calib.txt its poses (LiDAR frame), without them a folder of single frames (no poses)."""
     seq_dir = Path(seq_dir)
+    frames: list[tuple[np.ndarray, np.ndarray | None, np.ndarray | None, int]]
     if (seq_dir / "poses.txt").is_file():
         seq = KittiSequence(seq_dir)
         frames = [(f.points, f.labels, f.pose, f.stamp_ns) for f in seq]
@@ -121,9 +123,10 @@ def read_kitti_sequence(seq_dir: Path | str, name: str = "kitti", sensor: str = 
         for i, path in enumerate(files):
             points = read_points(path)
             label_path = seq_dir / "labels" / f"{path.stem}.label"
-            labels = read_labels(label_path, len(points)) if label_path.is_file() else None
-            frames.append((points, labels, None, int(i * period_s * 1e9)))
-    scans, labels = [], []
+            frame_labels = read_labels(label_path, len(points)) if label_path.is_file() else None
+            frames.append((points, frame_labels, None, int(i * period_s * 1e9)))
+    scans: list[Scan] = []
+    labels: list[np.ndarray | None] = []
     for points, frame_labels, pose, stamp_ns in frames:
         xyz = points[:, :3]   # KITTI stores no per-point time
         scans.append(_scan(xyz, points[:, 3], azimuth_rings(xyz), None, stamp_ns, "velodyne",
@@ -145,6 +148,8 @@ def read_ouster_pcap(pcap: Path | str, meta: Path | str, poses: Path | str | Non
     scans = []
     for i, frames in enumerate(source):
         frame = frames[0]
+        if frame is None:
+            raise DatasetError(f"{pcap}: scan {i} is empty")
         rng = frame.field(core.ChanField.RANGE)
         valid = rng > 0
         xyz = lut(rng)[valid]
@@ -193,7 +198,7 @@ def read_velodyne_bag(bag_dir: Path | str, model: str, name: str = "velodyne",
         raise DatasetError(f"unknown Velodyne model {model!r}") from None
     scans = []
     for raw in _sqlite_messages(files[0], "velodyne_msgs/msg/VelodyneScan"):
-        msg = store.deserialize_cdr(raw, "velodyne_msgs/msg/VelodyneScan")
+        msg: Any = store.deserialize_cdr(raw, "velodyne_msgs/msg/VelodyneScan")
         packets = vd.PacketVector([vd.VelodynePacket(p.stamp.sec + p.stamp.nanosec * 1e-9, p.data)
                                    for p in msg.packets])
         stamp, cloud = decoder.decode(packets)
@@ -236,9 +241,9 @@ def read_pointcloud2_bag(path: Path | str, topic: str | None = None, name: str =
         for msg in bag.messages(topics):
             cloud = bag.deserialize(msg.data, POINTCLOUD2)
             scan = to_scan(cloud)
-            names = scan.fields.dtype.names or ()
-            ring = scan.fields["ring"] if "ring" in names else \
-                np.repeat(np.arange(cloud.height), cloud.width)
+            fields = scan.fields
+            ring = fields["ring"] if fields is not None and "ring" in (fields.dtype.names or ()) \
+                else np.repeat(np.arange(cloud.height), cloud.width)
             intensity = scan.intensity if scan.intensity is not None else np.zeros(len(scan))
             time = scan.time if scan.time is not None else np.zeros(len(scan))
             scans.append(_scan(scan.xyz, intensity, ring, time, scan.stamp_ns, scan.frame_id))

@@ -17,6 +17,7 @@ _BN = (nn.BatchNorm1d, nn.BatchNorm2d)
 
 
 def _scale_shift(bn: nn.modules.batchnorm._BatchNorm) -> tuple[torch.Tensor, torch.Tensor]:
+    assert bn.running_var is not None and bn.running_mean is not None, "BN without statistics"
     scale = bn.weight / torch.sqrt(bn.running_var + bn.eps)
     return scale, bn.bias - bn.running_mean * scale
 

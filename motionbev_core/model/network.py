@@ -44,7 +44,10 @@ class PointNet(nn.Sequential):
         for i, layer in enumerate(self):
             if i < self.before_out:
                 x = layer(x)
-        return F.linear(x, self.out.weight)
+        # mypy sees a submodule as Tensor | Module; TorchScript rejects type comments on returns
+        weight = self.out.weight  # type: ignore[union-attr]
+        assert isinstance(weight, Tensor)
+        return F.linear(x, weight)
 
 
 class PointwiseHead(nn.Module):
@@ -171,8 +174,8 @@ class MotionBEVNet(nn.Module):
         points run in chunks that are max-reduced in place (same values, a fraction of the memory
         traffic); training runs them at once so that the BatchNorm statistics cover the whole
         batch."""
-        bias = self.pt_model_in.out.bias
-        assert bias is not None
+        bias = self.pt_model_in.out.bias  # type: ignore[union-attr]
+        assert isinstance(bias, Tensor)
         d = self.point_dim
         if self.training:
             values = torch.cat([self.pt_model_in.forward_unbiased(point_feat), motion], dim=1)

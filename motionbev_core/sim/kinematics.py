@@ -5,6 +5,7 @@ Lengths in metres, times in seconds, angles in radians.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -63,7 +64,7 @@ class Path:
 
     @classmethod
     def build(cls, start: tuple[float, float], heading: float,
-              pieces: list[tuple[float, float]] = ()) -> Path:
+              pieces: Sequence[tuple[float, float]] = ()) -> Path:
         """From ``start``: pieces of (length, turn), straight when turn is 0, else an arc.
 
         The path continues straight for ``FAR`` before the start and after the last piece.

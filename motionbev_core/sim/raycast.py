@@ -83,7 +83,7 @@ class Hits:
         depth = self.depth[rows, cols]
         better = t < depth
         depth[better] = t[better]
-        self.owner[rows, cols][better] = owner if np.isscalar(owner) else owner[better]
+        self.owner[rows, cols][better] = owner[better] if isinstance(owner, np.ndarray) else owner
         if cos is not None:
             self.cos[rows, cols][better] = cos[better]
         return better
@@ -212,7 +212,7 @@ def _bounds(shapes: Shapes, rays: Rays) -> _Bounds:
 
 def _drift(shapes: Shapes, rays: Rays) -> np.ndarray:
     """How far any point of each moving shape travels from its stamp pose during the sweep."""
-    if shapes.vel is None:
+    if shapes.vel is None or shapes.acc is None:
         return np.zeros(len(shapes))
     tau = float(np.abs(rays.time).max())
     reach = np.abs(shapes.vel) * tau + 0.5 * np.abs(shapes.acc) * tau * tau
@@ -285,7 +285,7 @@ def _cast_one(rays: Rays, shapes: Shapes, p: int, rows: slice, cols: slice, hits
     origin = rays.origin[cols]
     dirs = rays.dirs[rows, cols]
     center, yaw = shapes.center[p], shapes.yaw[p]
-    if shapes.vel is not None:
+    if shapes.vel is not None and shapes.acc is not None:
         tau = rays.time[cols, None]
         pose = np.append(center, yaw) + shapes.vel[p] * tau + 0.5 * shapes.acc[p] * tau * tau
         center, yaw = pose[:, :3], pose[:, 3]

@@ -311,8 +311,8 @@ def build_scenario(duration_s: float, seed: int, scenario: str | None = None) ->
     rng = np.random.default_rng(seed)
     name = scenario or str(rng.choice(SCENARIOS, p=_SCENARIO_P))
     highway = name == "highway"
-    names, p = zip(*_STREET_STYLES, strict=True)
-    style = STYLES["highway" if highway else str(rng.choice(names, p=p))]
+    names, weights = [n for n, _ in _STREET_STYLES], [w for _, w in _STREET_STYLES]
+    style = STYLES["highway" if highway else str(rng.choice(names, p=weights))]
     plan = _ego_plan(name, duration_s, rng)
     main = _random_road(0, 0.0, rng, highway)
     cross, path = _ego_route(plan, main, _random_road(1, 0.0, rng), duration_s, highway, rng)

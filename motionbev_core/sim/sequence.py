@@ -135,7 +135,7 @@ def _world_rays(scn: Scenario, sensor: SensorModel, fan: RayFan, stamp: float,
     """The fan in the caster frame: each column from the sensor pose at its firing time."""
     poses = sensor_pose(scn, sensor, stamp + fan.time)
     rot = poses[:, :3, :3].astype(np.float32)
-    dirs = sum(fan.dirs[..., j:j + 1] * rot[:, :, j] for j in range(3))
+    dirs = np.asarray(sum(fan.dirs[..., j:j + 1] * rot[:, :, j] for j in range(3)))
     origin = (poses[:, :3, 3] - ref[:3, 3]).astype(np.float32)
     yaw = np.arctan2(poses[:, 1, 0], poses[:, 0, 0])
     yaw_ref = float(np.arctan2(ref[1, 0], ref[0, 0]))

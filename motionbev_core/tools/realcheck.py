@@ -135,8 +135,9 @@ def check(rec: Recording, poses: list[np.ndarray], candidate: Candidate,
         result = by_stamp[scan.stamp_ns]
         res.moving.append(int((result.label == LABEL_MOVING).sum()))
         res.points.append(int(scan.finite.sum()))
-        if labels[i] is not None:
-            res.confusion.add(labels[i], result.label, scan.xyz, where=f"{rec.name} scan {i}")
+        frame_labels = labels[i]
+        if frame_labels is not None:
+            res.confusion.add(frame_labels, result.label, scan.xyz, where=f"{rec.name} scan {i}")
             res.labelled_frames += 1
         if out is not None and i == frame:
             res.picture = _draw(rec, i, scan, result, labels[i], candidate, out)

@@ -17,11 +17,13 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from motionbev_core.config import MotionBEVConfig
+from motionbev_core.errors import DatasetError
 from motionbev_core.grid import PolarGrid
 from motionbev_core.io.recordings import Recording
 from motionbev_core.io.semantickitti import MOS_MOVING, mos_classes
 from motionbev_core.motion import MotionWindow
 from motionbev_core.poses.kiss_icp import KissIcpOdometry
+from motionbev_core.scan import Scan
 
 GROUND_CELL_M = 1.0
 GROUND_RANGE_M = 30.0
@@ -40,19 +42,26 @@ class Frame:
     pose: np.ndarray | None = None
 
 
+def _intensity_and_ring(scan: Scan) -> tuple[np.ndarray, np.ndarray]:
+    """Every recording reader gives its scans an intensity and a ``ring`` field."""
+    if scan.intensity is None or scan.fields is None:
+        raise DatasetError(f"scan at {scan.stamp_ns} ns has no intensity or no ring field")
+    return scan.intensity, scan.fields["ring"]
+
+
 def recording_frames(rec: Recording) -> list[Frame]:
     """The recording as one sequence of frames (finite points; unknown labels count static)."""
     scale = rec.intensity_scale
     if scale is None:   # no fixed full scale (e.g. photon counts): the recording's 99th percentile
-        scale = float(np.percentile(np.concatenate([s.intensity[s.finite] for s in rec.scans]),
-                                    99)) or 1.0
+        scale = float(np.percentile(np.concatenate(
+            [_intensity_and_ring(s)[0][s.finite] for s in rec.scans]), 99)) or 1.0
     frames = []
     for scan, labels in zip(rec.scans, rec.labels, strict=True):
         ok = scan.finite
         static = np.ones(int(ok.sum()), bool) if labels is None else \
             mos_classes(labels[ok]) != MOS_MOVING
-        frames.append(Frame(scan.xyz[ok], scan.intensity[ok] / scale,
-                            scan.fields["ring"][ok].astype(np.int64),
+        intensity, ring = _intensity_and_ring(scan)
+        frames.append(Frame(scan.xyz[ok], intensity[ok] / scale, ring[ok].astype(np.int64),
                             None if scan.time is None else scan.time[ok], static, scan.pose))
     return frames
 
@@ -118,6 +127,8 @@ def motion_channels(frames: list[Frame], cfg: MotionBEVConfig) -> list[np.ndarra
     window = MotionWindow(cfg.motion, cfg.grid)
     outs = []
     for i, f in enumerate(frames):
+        if f.pose is None:
+            raise DatasetError(f"frame {i} has no pose: motion channels need one per frame")
         outs += window.push(f.xyz, f.pose, i)
     outs += window.flush()
     return [o.channels.max(axis=1) for o in sorted(outs, key=lambda o: o.token)]

@@ -72,7 +72,7 @@ def _labeled(reader: BagReader, topic: str, index: int, data: bytes | memoryview
              ) -> LabeledFrame:
     cloud = reader.deserialize(data, POINTCLOUD2)
     decoded = decode(cloud)
-    if "label" not in decoded.records.dtype.names:
+    if "label" not in (decoded.records.dtype.names or ()):
         raise CloudFormatError(f"{topic} has no 'label' field: not a labeled cloud")
     xyz = decoded.xyz
     xyz[~decoded.valid] = np.nan

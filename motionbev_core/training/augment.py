@@ -43,9 +43,9 @@ def sample_augment(cfg: AugmentConfig, rng: np.random.Generator) -> RigidAugment
     theta = rng.uniform(-np.pi, np.pi) if cfg.rotate else 0.0
     flip_x = bool(cfg.flip_x and rng.random() < 0.5)
     flip_y = bool(cfg.flip_y and rng.random() < 0.5)
-    shift = tuple(float(v) for v in rng.normal(0.0, 1.0, 3) * np.asarray(cfg.translate_std_m))
+    sx, sy, sz = (float(v) for v in rng.normal(0.0, 1.0, 3) * np.asarray(cfg.translate_std_m))
     scale = float(rng.uniform(*cfg.scale_range)) if cfg.scale_range is not None else 1.0
-    return RigidAugment(theta, flip_x, flip_y, shift, scale)
+    return RigidAugment(theta, flip_x, flip_y, (sx, sy, sz), scale)
 
 
 def sample_intensity(cfg: AugmentConfig, rng: np.random.Generator) -> float | None:

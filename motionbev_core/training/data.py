@@ -56,6 +56,8 @@ class FrameRef:
     def load(self) -> FrameData:
         if self.data is not None:
             return self.data
+        if self.path is None:
+            raise DatasetError(f"frame {self.name} has neither data nor a cache file")
         with np.load(self.path) as f:
             motion = np.zeros((len(f["points"]), int(f["channels"])), dtype=np.float32)
             motion[f["motion_rows"]] = f["motion_values"]
@@ -80,6 +82,8 @@ def motion_frames(seq: KittiSequence,
     window = MotionWindow(runtime.motion, runtime.grid)
     last_stamp = None
     for frame in seq:
+        if frame.labels is None:
+            raise DatasetError(f"{seq.seq_dir}: scan {frame.name} has no label file")
         finite = np.isfinite(frame.points[:, :3]).all(axis=1)
         points, labels = frame.points[finite], frame.labels[finite]
         jump = is_time_jump(last_stamp, frame.stamp_ns, runtime.motion.max_gap_s)
@@ -174,7 +178,7 @@ def load_cached(folder: Path, seq: KittiSequence) -> SequenceSet:
         nonfinite = int(meta["nonfinite_points"])
     except (OSError, ValueError, KeyError, TypeError) as exc:
         raise DatasetError(f"{path}: unreadable cache entry ({exc}); delete {folder}") from exc
-    missing = [f.path.name for f in frames if not f.path.is_file()]
+    missing = [e["name"] for e in entries if not (folder / f"{e['name']}.npz").is_file()]
     if missing or len(frames) != len(seq):
         raise DatasetError(f"{folder}: incomplete cache entry ({len(frames)} of {len(seq)} scans, "
                            f"missing {missing[:3]}); delete it to recompute")

@@ -59,8 +59,8 @@ class Logbook:
 
         rows = self.rows()
         train = [r for r in rows if r.kind == "train"]
-        val = [r for r in rows if r.kind == "epoch" and r.val_iou is not None
-               and math.isfinite(r.val_iou)]
+        val = [(r.iteration, r.val_iou) for r in rows if r.kind == "epoch"
+               and r.val_iou is not None and math.isfinite(r.val_iou)]
         fig = Figure(figsize=(8, 4.5), dpi=100)
         FigureCanvasAgg(fig)
         ax = fig.add_subplot()
@@ -71,7 +71,7 @@ class Logbook:
         ax.grid(alpha=0.3)
         if val:
             ax2 = ax.twinx()
-            ax2.plot([r.iteration for r in val], [100 * r.val_iou for r in val], "o-",
+            ax2.plot([it for it, _ in val], [100 * iou for _, iou in val], "o-",
                      color="tab:red", label="val moving IoU")
             ax2.set_ylabel("validation moving IoU (%)")
             ax2.set_ylim(0, 100)

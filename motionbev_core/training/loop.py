@@ -141,8 +141,8 @@ def _prepare(cfg: TrainConfig, runtime: MotionBEVConfig, ctx: DistContext,
     return sets[:len(cfg.data.train)], sets[len(cfg.data.train):]
 
 
-def _loader(dataset: torch.utils.data.Dataset, cfg: TrainConfig, sampler: object = None,
-            ) -> DataLoader:
+def _loader(dataset: torch.utils.data.Dataset, cfg: TrainConfig,
+            sampler: DistributedSampler | None = None) -> DataLoader:
     return DataLoader(dataset, batch_size=cfg.batch_size, sampler=sampler, collate_fn=collate,
                       num_workers=cfg.data.num_workers, shuffle=False)
 
@@ -181,7 +181,7 @@ class _Run:
             self.out.mkdir(parents=True, exist_ok=True)
         with self.bar as bar:
             train_sets, val_sets = _prepare(cfg, self.runtime, ctx, bar)
-            counts = sum(s.class_counts for s in train_sets)
+            counts = np.sum([s.class_counts for s in train_sets], axis=0)
             weights = inverse_sqrt_weights(counts)
             self._say(f"training voxels: {counts[0]} static, {counts[1]} moving; "
                       f"class weights {', '.join(f'{w:.3f}' for w in weights)}")
@@ -229,8 +229,9 @@ class _Run:
                 bar: Progress) -> None:
         cfg, ctx = self.cfg, self.ctx
         dataset = MosDataset(train_frames, self.runtime, cfg.augment, cfg.seed)
-        sampler = DistributedSampler(dataset, num_replicas=ctx.world_size, rank=ctx.rank,
-                                     shuffle=True, seed=cfg.seed, drop_last=False)
+        sampler: DistributedSampler = DistributedSampler(
+            dataset, num_replicas=ctx.world_size, rank=ctx.rank, shuffle=True, seed=cfg.seed,
+            drop_last=False)
         loader = _loader(dataset, cfg, sampler)
         val_loader = _loader(Subset(MosDataset(val_frames, self.runtime),
                                     range(ctx.rank, len(val_frames), ctx.world_size)), cfg)
@@ -283,13 +284,15 @@ class _Run:
         over = float(state.elapsed_s + time.perf_counter() - start > limit)
         return bool(self.ctx.sum(np.array([over if self.ctx.is_main else 0.0]))[0] > 0)
 
-    def _epoch_subset(self, dataset: MosDataset, epoch: int) -> tuple[DataLoader, object]:
+    def _epoch_subset(self, dataset: MosDataset, epoch: int
+                      ) -> tuple[DataLoader, DistributedSampler]:
         """A loader over ``frames_per_epoch`` scans drawn for ``epoch`` (same on every rank)."""
         cfg, ctx = self.cfg, self.ctx
         pick = np.random.default_rng([cfg.seed, 99, epoch]).permutation(len(dataset))
         subset = Subset(dataset, pick[:cfg.data.frames_per_epoch].tolist())
-        sampler = DistributedSampler(subset, num_replicas=ctx.world_size, rank=ctx.rank,
-                                     shuffle=True, seed=cfg.seed, drop_last=False)
+        sampler: DistributedSampler = DistributedSampler(
+            subset, num_replicas=ctx.world_size, rank=ctx.rank, shuffle=True, seed=cfg.seed,
+            drop_last=False)
         return _loader(subset, cfg, sampler), sampler
 
     def _log(self, kind: str, epoch: int, state: TrainState, sums: np.ndarray, lr: float,

@@ -54,6 +54,8 @@ class LossParts:
 class MosLoss(torch.nn.Module):
     """ce_weight * weighted CE + lovasz_weight * Lovasz-softmax over voxels; IGNORE targets skip."""
 
+    class_weights: Tensor | None   # a buffer
+
     def __init__(self, class_weights: Tensor | None, ce_weight: float,
                  lovasz_weight: float) -> None:
         super().__init__()

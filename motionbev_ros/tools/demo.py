@@ -172,15 +172,16 @@ class _NodeProcess:
 def _prepare_out(opts: DemoOptions) -> DemoSummary:
     out = Path(opts.out)
     out.mkdir(parents=True, exist_ok=True)
-    paths = {"sequence": out / "sequence", "input_bag": out / "input_bag",
-             "output_bag": out / "output_bag", "picture": out / "bev.png",
-             "node_log": out / "node.log"}
-    for path in paths.values():  # only what an earlier demo run wrote here
+    summary = DemoSummary(out=out, sequence=out / "sequence", input_bag=out / "input_bag",
+                          output_bag=out / "output_bag", picture=out / "bev.png",
+                          node_log=out / "node.log", model="", domain_id=-1)
+    for path in (summary.sequence, summary.input_bag, summary.output_bag, summary.picture,
+                 summary.node_log):  # only what an earlier demo run wrote here
         if path.is_dir():
             shutil.rmtree(path)
         elif path.exists():
             path.unlink()
-    return DemoSummary(out=out, model="", domain_id=-1, **paths)
+    return summary
 
 
 def run_demo(opts: DemoOptions = DemoOptions(), say: Say = print) -> DemoSummary:
@@ -318,19 +319,23 @@ def _score_and_draw(summary: DemoSummary) -> None:
     seq = KittiSequence(summary.sequence)
     confusion = MosConfusion()
     best: LabeledFrame | None = None
+    best_gt = 0
     with BagReader(summary.output_bag) as reader:
         summary.output_messages = {t: reader.message_count(t) for t in OUTPUTS.values()}
         for frame in labeled_frames(reader, OUTPUTS["labeled"]):
             index = gt_frame_index(seq, frame.stamp_ns, KITTI_EPOCH_NS)
             raw = seq.frame(index).labels
+            if raw is None:
+                raise DemoError(f"{summary.sequence}: frame {index} has no labels")
             confusion.add(raw, frame.label, frame.xyz, where=f"frame {index}")
-            frame.index, frame.gt_moving = index, mos_classes(raw) == MOS_MOVING
+            gt_moving = mos_classes(raw) == MOS_MOVING
+            frame.index, frame.gt_moving = index, gt_moving
             summary.frames_out += 1
             summary.points += len(frame.label)
             summary.moving += frame.moving
-            summary.gt_moving += int(frame.gt_moving.sum())
-            if best is None or frame.gt_moving.sum() > best.gt_moving.sum():
-                best = frame
+            summary.gt_moving += int(gt_moving.sum())
+            if best is None or gt_moving.sum() > best_gt:
+                best, best_gt = frame, int(gt_moving.sum())
     if best is None:
         raise DemoError(f"{summary.output_bag}: no labelled scan came back")
     scores = confusion.result().scores["semantic-kitti-api"]
@@ -342,4 +347,4 @@ def _score_and_draw(summary: DemoSummary) -> None:
     pred = int(np.count_nonzero(best.label == LABEL_MOVING))
     render_frame(best, summary.picture,
                  title=f"motionbev demo, frame {best.index}: {pred} moving predicted, "
-                       f"{int(best.gt_moving.sum())} moving in ground truth")
+                       f"{best_gt} moving in ground truth")

@@ -28,6 +28,7 @@ from types import TracebackType
 
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rosbags.interfaces import Connection
 from rosbags.typesys import TypesysError
 
 from motionbev_core.errors import BagError, ConfigError, MotionBEVError
@@ -55,7 +56,10 @@ def header_stamp_ns(data: bytes) -> int:
 
 
 def starts_with_header(msgtype: str) -> bool:
-    fields = jazzy_typestore().fielddefs.get(msgtype, ((), ()))[1]
+    fielddefs = jazzy_typestore().fielddefs
+    if msgtype not in fielddefs:
+        return False
+    fields = fielddefs[msgtype][1]
     return bool(fields) and fields[0][1][1] == HEADER_TYPE
 
 
@@ -103,7 +107,7 @@ class BagRecorder:
         self._lock = threading.Lock()
         self._stack = ExitStack()
         self._writer: BagWriter | None = None
-        self._conns: dict[str, object] = {}
+        self._conns: dict[str, Connection] = {}
         self._subs: list = []
         self._error: Exception | None = None
         self._started = 0.0
