@@ -3,6 +3,7 @@ and the bag topic names."""
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from typing import Any
 
 import numpy as np
@@ -45,10 +46,11 @@ def without_output_fields(records: np.ndarray) -> np.ndarray:
     cloud fed back in (one node's ``~/labeled`` into another) is labelled again, its old
     ``label`` / ``moving_prob`` replaced by ours. A view: the old values' bytes stay in the
     point as unnamed padding."""
-    names = [n for n in records.dtype.names if n not in OUTPUT_FIELDS]
-    if len(names) == len(records.dtype.names):
+    all_names = records.dtype.names or ()
+    names = [n for n in all_names if n not in OUTPUT_FIELDS]
+    if len(names) == len(all_names):
         return records
-    fields = records.dtype.fields
+    fields: Mapping[str, tuple] = records.dtype.fields or {}
     return records.view(np.dtype({"names": names, "formats": [fields[n][0] for n in names],
                                   "offsets": [fields[n][1] for n in names],
                                   "itemsize": records.dtype.itemsize}))

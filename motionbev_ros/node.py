@@ -247,7 +247,7 @@ class MotionBEVNode(Node):
                                which=tuple(self._pubs))
         for name, cloud in clouds.items():
             self._pubs[name].publish(cloud)
-        if self._bev_pub is not None:
+        if self._bev_pub is not None and result.motion_bev is not None:
             self._bev_pub.publish(motion_image_msg(result.motion_bev, scan.header))
         timings = {**result.timings_ms, "publish": (time.perf_counter() - t0) * 1e3}
         self.stats.record_output(timings, (time.monotonic() - received) * 1e3,

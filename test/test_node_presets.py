@@ -8,6 +8,9 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+
+pytest.importorskip("rclpy", reason="needs ROS 2: the ros extra or a sourced Jazzy")
+
 from helpers.ros import InProcessNode, Participant, publish_sequence, street_sequence
 from nav_msgs.msg import Odometry
 from sensor_msgs.msg import PointCloud2

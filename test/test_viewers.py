@@ -10,6 +10,9 @@ import json
 
 import numpy as np
 import pytest
+
+pytest.importorskip("rclpy", reason="needs ROS 2: the ros extra or a sourced Jazzy")
+
 import yaml
 from helpers.ros import (
     REPO,

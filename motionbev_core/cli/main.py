@@ -275,7 +275,7 @@ def slam_eval(seq_dir: Path, model: ModelOpt = None, mode: Mode = None,
             result = run_slam_eval(seq, seg, lambda: KissIcpOdometry(max_range=max_range),
                                    seg_poses, on_progress)
         errors = result.errors()
-    rows = [["input", "frames", "ATE m", "RPE m/frame", "RPE deg/frame"]]
+    rows: list[list[object]] = [["input", "frames", "ATE m", "RPE m/frame", "RPE deg/frame"]]
     for name, err in errors.items():
         rows.append([name, len(result.gt), f"{err.ate_m:.4f}", f"{err.rpe_m:.4f}",
                      f"{err.rpe_deg:.4f}"])

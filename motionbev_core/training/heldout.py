@@ -17,7 +17,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import sys
 from collections import defaultdict
 from pathlib import Path
 
@@ -25,6 +24,7 @@ import numpy as np
 
 from motionbev_core.baseline import BaselinePredictor
 from motionbev_core.config import MotionBEVConfig, load_preset
+from motionbev_core.errors import DatasetError
 from motionbev_core.io.semantickitti import MOS_MOVING, MOS_STATIC, KittiSequence, mos_classes
 from motionbev_core.scan import LABEL_MOVING, LABEL_UNKNOWN
 from motionbev_core.segmenter import NetworkPredictor, Segmenter
@@ -124,6 +124,8 @@ def evaluate_sequence(seq_dir: Path, tags: list[str], models: dict[str, Path],
             results += seg.push(frame.to_scan())
         results += seg.flush()
         for frame, result, k in zip(frames, results, range(len(results)), strict=True):
+            if frame.labels is None:
+                raise DatasetError(f"{seq_dir}: scan {frame.name} has no label file")
             tallies[mode].add(frame.labels, result.label, frame.points[:, :3], tags)
             if base is not None:
                 side = np.full(len(result.label), LABEL_UNKNOWN, np.uint8)
@@ -153,10 +155,11 @@ def main(argv: list[str] | None = None) -> None:
     for k, t in sorted(tallies.items()):
         keys = ["all", *(f"all|{lo:g}-{hi:g} m" for lo, hi in BANDS), "all|large < 10 m",
                 "all|large", "all|car"]
-        print(k, "  ".join(f"{key.removeprefix('all|')}: "
-                            f"{100 * t.iou(key):.1f}" if t.iou(key) is not None else
-                            f"{key}: n/a" for key in keys))
+        ious = {key: t.iou(key) for key in keys}
+        print(k, "  ".join(f"{key}: n/a" if iou is None else
+                            f"{key.removeprefix('all|')}: {100 * iou:.1f}"
+                            for key, iou in ious.items()))
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    main()
