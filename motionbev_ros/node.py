@@ -217,6 +217,7 @@ class MotionBEVNode(Node):
         seg, p = self.segmenter, self.params
         stale_before = (self._newest_stamp_ns - int(p.max_label_age_s * 1e9)
                         if p.max_label_age_s > 0 and self._newest_stamp_ns is not None else None)
+        # (checked again before publishing, against the newest stamp by then)
         stale, bad_intensity = seg.dropped_stale, seg.bad_intensity
         step = self._runner.push(msg, stale_before_ns=stale_before)
         if seg.dropped_stale != stale:
@@ -233,7 +234,15 @@ class MotionBEVNode(Node):
         if self._odom_pub is not None and scan.pose is not None:
             self._odom_pub.publish(odometry_msg(scan.pose, msg.header, "odom", scan.frame_id))
         for result in step.results:
+            if self._too_old(result.scan.stamp_ns):  # it aged while the network ran
+                self.stats.count("dropped_stale")
+                continue
             self._publish(result, scan.stamp_ns, received)
+
+    def _too_old(self, stamp_ns: int) -> bool:
+        """Older than max_label_age_s against the newest input stamp (never with 0)."""
+        limit, newest = self.params.max_label_age_s, self._newest_stamp_ns
+        return limit > 0 and newest is not None and newest - stamp_ns > limit * 1e9
 
     def _on_event(self, event: StreamEvent) -> None:
         """A scan skipped by the runner, or a restart: count it and warn (throttled)."""

@@ -112,9 +112,9 @@ class NodeParams:
         bounds=(1, 100))
     max_label_age_s: float = _param(
         0.0, "labels older than this (s: newest input stamp - stamp of the labelled scan) are "
-        "dropped before the network runs and counted (dropped_stale); 0: no limit. Delayed-mode "
-        "labels are (N-1) scan periods old by design (0.7 s at 10 Hz)", bounds=(0.0, 3600.0),
-        dynamic=True)
+        "dropped, before the network runs and again before publishing, and counted "
+        "(dropped_stale); 0: no limit. Delayed-mode labels are (N-1) scan periods old by design "
+        "(0.7 s at 10 Hz)", bounds=(0.0, 3600.0), dynamic=True)
     input_reliability: str = _param(
         "best_effort", "QoS of points and odom: best_effort (SensorDataQoS, live drivers) or "
         "reliable (bag replay, no scan lost)", choices=("best_effort", "reliable"))
