@@ -89,7 +89,7 @@ def soak(args: argparse.Namespace, params: dict[str, object]) -> dict[str, objec
     published: dict[int, int] = {}
     stop = threading.Event()
     try:
-        bench.wait_connected(node)
+        bench.wait_connected(node, timeout=300.0)
         time.sleep(args.settle)
         t0 = time.monotonic()
 
