@@ -12,7 +12,15 @@
 
     # --- poses ---
     pose_source: odometry           # odometry | kiss_icp (in-process, published on ~/odometry)
-    lidar_to_base: [0.0, 0.0, 0.0, 0.0, 0.0, 0.0]  # T_base_lidar: x y z (m) roll pitch yaw (rad)
+    # T_base_lidar: x y z (m) roll pitch yaw (rad); TF (base <- cloud frame) wins when it has it.
+    # 6 floats, 6 integers or a string "0.1 0 0.5 0 0 0" (a -p list mixing 0 and 0.1 is refused
+    # by rcl itself). All zeros = not given.
+    lidar_to_base: [0.0, 0.0, 0.0, 0.0, 0.0, 0.0]
+    # pose_source: kiss_icp (REP-105): ~/odometry is odom_frame -> base_frame, also on /tf
+    odom_frame: odom
+    base_frame: base_link
+    publish_tf: true                # needs tf2_ros (a full ROS install); else ~/odometry only
+    odometry_stddev: [0.05, 0.01]   # pose covariance diagonal: position (m), rotation (rad)
     pose_tolerance_s: 0.02          # extrapolation allowed past the buffered odometry (dynamic)
     pose_wait_s: 0.25               # wall time a cloud waits for newer odometry (dynamic)
 

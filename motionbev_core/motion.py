@@ -181,7 +181,9 @@ class MotionWindow:
 
     ``delayed``: push() returns nothing until N scans are held, then the output of scan t-(N-1)
     with all N channels; flush() returns the rest. ``no_delay``: push() returns this scan's
-    "appeared" channel D0 at once (zeros while fewer than N scans are held). ``causal``: push()
+    "appeared" channel D0 at once; while fewer than N scans are held (start-up, after a reset)
+    it compares the newest min(n_last, held - 1) scans with the older ones (zeros for the
+    first scan only). ``causal``: push()
     returns this scan's N channels at once, from the last windows' images (``motion_causal``).
     """
 
@@ -216,11 +218,15 @@ class MotionWindow:
         frame = _Frame(token, points, check_pose(pose),
                        np.zeros((self.cfg.channels, points.shape[1]), dtype=np.float32))
         self._frames.append(frame)
-        if len(self._frames) == self.cfg.window:
-            self._update()
+        held = len(self._frames)
+        if held == self.cfg.window:
+            self._update(self.cfg.n_prev)
             oldest = self._frames.popleft()
             if self._delayed:
                 return [oldest.output()]
+        elif held >= 2 and self.cfg.mode == "no_delay":
+            # start-up: D0 from the scans held so far (newest up to n_last vs the older ones)
+            self._update(max(1, held - self.cfg.n_last))
         return [] if self._delayed else [frame.output()]
 
     def flush(self) -> list[MotionOutput]:
@@ -235,8 +241,9 @@ class MotionWindow:
         """Time jump or pose loss: like flush (nothing is lost); the next push starts afresh."""
         return self.flush()
 
-    def _update(self) -> None:
-        """Compute the window whose newest scan is the last one pushed."""
+    def _update(self, n_prev: int) -> None:
+        """Compute the window whose newest scan is the last one pushed; its oldest ``n_prev``
+        scans are the "previous" group (``cfg.n_prev`` once the window is full)."""
         cfg, frames = self.cfg, self._frames
         newest = frames[-1]
         world_to_newest = np.linalg.inv(newest.pose)
@@ -246,8 +253,8 @@ class MotionWindow:
                                                                 frame.xyz)
             keys.append(self.geometry.cell_keys(xyz))
             heights.append(xyz[2])
-        prev = self._height_span(keys[:cfg.n_prev], heights[:cfg.n_prev])
-        last = self._height_span(keys[cfg.n_prev:], heights[cfg.n_prev:])
+        prev = self._height_span(keys[:n_prev], heights[:n_prev])
+        last = self._height_span(keys[n_prev:], heights[n_prev:])
         appeared = self._residual(last, prev)
         if self._causal is not None:
             self._causal.update(appeared, self._residual(prev, last), newest.pose, keys[-1],

@@ -44,10 +44,11 @@ OUTPUT_FIELDS = ("label", "moving_prob")
 def without_output_fields(records: np.ndarray) -> np.ndarray:
     """``records`` less any field named like one we add (:data:`OUTPUT_FIELDS`): a labelled
     cloud fed back in (one node's ``~/labeled`` into another) is labelled again, its old
-    ``label`` / ``moving_prob`` replaced by ours. A view: the old values' bytes stay in the
-    point as unnamed padding."""
+    ``label`` / ``moving_prob`` (and, with a ``label``, its ``rgb``) replaced by ours. A view:
+    the old values' bytes stay in the point as unnamed padding."""
     all_names = records.dtype.names or ()
-    names = [n for n in all_names if n not in OUTPUT_FIELDS]
+    ours = OUTPUT_FIELDS + ("rgb",) if "label" in all_names else OUTPUT_FIELDS
+    names = [n for n in all_names if n not in ours]
     if len(names) == len(all_names):
         return records
     fields: Mapping[str, tuple] = records.dtype.fields or {}
@@ -78,9 +79,10 @@ def labeled_fields(records: np.ndarray, result: Result) -> dict[str, np.ndarray]
 
 def result_clouds(result: Result, factory: CloudFactory, static_includes_out_of_range: bool = True,
                   which: tuple[str, ...] = OUTPUT_CLOUDS) -> dict[str, Any]:
-    """The output clouds of a result (labeled: every point + label + moving_prob + rgb; moving;
-    static), each with the header of the scan it labels. Input fields named ``label`` or
-    ``moving_prob`` are replaced (:func:`without_output_fields`)."""
+    """The output clouds of a result (labeled: every point + label + moving_prob + rgb, as
+    organised as the input; moving; static: unorganised), each with the header of the scan it
+    labels. Input fields named ``label`` or ``moving_prob`` are replaced
+    (:func:`without_output_fields`)."""
     scan = result.scan
     if scan.fields is None:
         raise ScanError("result scan carries no input records (Scan.fields) to encode")
@@ -88,7 +90,7 @@ def result_clouds(result: Result, factory: CloudFactory, static_includes_out_of_
     clouds: dict[str, Any] = {}
     if "labeled" in which:
         clouds["labeled"] = encode(records, labeled_fields(records, result),
-                                   scan.header, factory)
+                                   scan.header, factory, shape=scan.shape)
     if "moving" in which or "static" in which:
         moving, static = split_records(records, result.label, static_includes_out_of_range,
                                        valid=scan.finite)

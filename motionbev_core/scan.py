@@ -25,6 +25,7 @@ class Scan:
     per-point seconds since the start of the sweep when the driver provides them (deskewing).
     ``timings_ms``: ms of the stages before the Segmenter (the stream runner's decode and pose),
     carried to the scan's Result.
+    ``shape`` is (height, width) when the input was an organised cloud (rows row-major in xyz).
     """
 
     xyz: np.ndarray
@@ -36,6 +37,7 @@ class Scan:
     header: Any = None
     time: np.ndarray | None = None
     timings_ms: dict[str, float] = field(default_factory=dict)
+    shape: tuple[int, int] | None = None  # (height, width) of an organised input cloud
 
     def __post_init__(self) -> None:
         self.xyz = np.asarray(self.xyz)
@@ -57,6 +59,8 @@ class Scan:
             raise ScanError(f"time has {len(self.time)} values for {n} points")
         if self.fields is not None and len(self.fields) != n:
             raise ScanError(f"fields has {len(self.fields)} records for {n} points")
+        if self.shape is not None and self.shape[0] * self.shape[1] != n:
+            raise ScanError(f"shape {self.shape} does not hold {n} points")
         if self.pose is not None:
             self.pose = check_pose(self.pose)
         self.stamp_ns = int(self.stamp_ns)

@@ -31,17 +31,28 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import Image, PointCloud2
 
+from motionbev_core.config import grid_coverage
 from motionbev_core.errors import MotionBEVError
 from motionbev_core.io.pointcloud2 import to_scan
 from motionbev_core.outputs import result_clouds
-from motionbev_core.poses.source import OdometryPoses
 from motionbev_core.scan import Result
 from motionbev_core.segmenter import Segmenter
 from motionbev_core.stamps import stamp_to_ns
 from motionbev_core.stream import BAD_INPUT, EMPTY_SCAN, NO_POSE, RESTART, StreamEvent, StreamRunner
 from motionbev_ros.cloud_factory import byte_array, rclpy_cloud
 from motionbev_ros.diagnostics import NodeStats, ThrottledLog, diagnostic_array
-from motionbev_ros.params import PARAM_FIELDS, build_config, declare
+from motionbev_ros.frames import (
+    Extrinsics,
+    MountedPoses,
+    Tf2Broadcaster,
+    Tf2Transforms,
+    TransformSink,
+    TransformSource,
+    odom_to_base,
+    pose_covariance,
+    tf2_available,
+)
+from motionbev_ros.params import PARAM_FIELDS, build_config, declare, lidar_to_base_matrix
 from motionbev_ros.pose_input import node_pose_source, odometry_msg
 from motionbev_ros.qos import diagnostics_qos, odom_qos, output_qos, points_qos
 
@@ -93,7 +104,10 @@ class MotionBEVNode(Node):
     parameters or the model are unusable.
     """
 
-    def __init__(self, **node_kwargs: Any) -> None:
+    def __init__(self, transforms: TransformSource | None = None,
+                 tf_sink: TransformSink | None = None, **node_kwargs: Any) -> None:
+        """``transforms`` / ``tf_sink``: TF lookup and broadcast (default: tf2_ros when it is
+        importable, else none)."""
         super().__init__(NODE_NAME, **node_kwargs)
         self.params = declare(self)
         p = self.params
@@ -105,8 +119,18 @@ class MotionBEVNode(Node):
         self._stop = threading.Event()
         self._newest_stamp_ns: int | None = None     # of the latest input cloud (label age)
         self._published_stamp_ns: int | None = None  # of the latest published result
-        self._poses = node_pose_source(p, self.segmenter.cfg.model.num_threads)
+        tf2 = tf2_available()
+        if transforms is None and tf2:
+            transforms = Tf2Transforms(self)
+        self._extrinsics = Extrinsics(lidar_to_base_matrix(p), any(p.lidar_to_base), transforms,
+                                      self.get_logger().warning)
+        self._poses = node_pose_source(p, self.segmenter.cfg.model.num_threads, self._extrinsics)
+        self._odometry = self._poses.odometry if isinstance(self._poses, MountedPoses) else None
         self._runner = StreamRunner(self.segmenter, self._poses, to_scan, self._on_event)
+        kiss_tf = p.pose_source == "kiss_icp" and p.publish_tf
+        if tf_sink is None and kiss_tf and tf2:
+            tf_sink = Tf2Broadcaster(self)
+        self._tf_sink = tf_sink if kiss_tf else None
 
         out_qos = output_qos(p.output_depth)
         self._pubs = {name: self.create_publisher(PointCloud2, f"~/{name}", out_qos)
@@ -119,7 +143,7 @@ class MotionBEVNode(Node):
         self._diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", diagnostics_qos())
         self.create_subscription(PointCloud2, p.points_topic, self._on_points,
                                  points_qos(p.input_reliability))
-        if isinstance(self._poses, OdometryPoses):
+        if isinstance(self._poses, MountedPoses):
             self.create_subscription(Odometry, p.odom_topic, partial(self._on_odom, self._poses),
                                      odom_qos(p.input_reliability))
         self.create_timer(p.diagnostics_period_s, self._publish_diagnostics)
@@ -132,6 +156,21 @@ class MotionBEVNode(Node):
             f"model {seg.model_name} ({seg.cfg.motion.mode}, {seg.delay_frames} frames delay) on "
             f"{seg.device}; points '{self.resolve_topic_name(p.points_topic)}', poses from "
             f"{p.pose_source}; publishing {', '.join(self._pubs) or 'nothing'}")
+        self._log_grid()
+        if kiss_tf and self._tf_sink is None:
+            self.get_logger().info("tf2_ros is not importable: no odom_frame -> base_frame "
+                                   "transform on /tf, ~/odometry only")
+
+    def _log_grid(self) -> None:
+        """Which grid fields the model replaced, and what of the sensor lies outside its grid."""
+        seg = self.segmenter
+        changes = getattr(seg.predictor, "geometry_changes", [])
+        outside = grid_coverage(seg.cfg.sensor, seg.cfg.grid)
+        if changes or outside:
+            where = "in" if self.params.static_includes_out_of_range else "not in"
+            self.get_logger().info(
+                f"the model's grid ({', '.join(changes) or 'as configured'}); outside it, "
+                f"label 255 and {where} ~/static: {'; '.join(outside) or 'none of the sensor'}")
 
     # --- callbacks (executor thread): enqueue only ------------------------------------------
 
@@ -143,7 +182,7 @@ class MotionBEVNode(Node):
             self._log.warn("queue", "worker busy: dropped the oldest queued scan (queue_depth "
                            f"{self.params.queue_depth})")
 
-    def _on_odom(self, poses: OdometryPoses, msg: Odometry) -> None:
+    def _on_odom(self, poses: MountedPoses, msg: Odometry) -> None:
         try:
             restarted = poses.add_msg(msg)
         except MotionBEVError as exc:
@@ -157,9 +196,9 @@ class MotionBEVNode(Node):
         for param in parameters:
             if param.name in PARAM_FIELDS:
                 setattr(self.params, param.name, param.value)
-        if isinstance(self._poses, OdometryPoses):
-            self._poses.tolerance_s = self.params.pose_tolerance_s
-            self._poses.wait_s = self.params.pose_wait_s
+        if self._odometry is not None:
+            self._odometry.tolerance_s = self.params.pose_tolerance_s
+            self._odometry.wait_s = self.params.pose_wait_s
 
     def _publish_diagnostics(self) -> None:
         seg = self.segmenter
@@ -232,7 +271,7 @@ class MotionBEVNode(Node):
         if scan is None:
             return
         if self._odom_pub is not None and scan.pose is not None:
-            self._odom_pub.publish(odometry_msg(scan.pose, msg.header, "odom", scan.frame_id))
+            self._publish_odometry(scan.pose, msg.header, scan.frame_id)
         for result in step.results:
             if self._too_old(result.scan.stamp_ns):  # it aged while the network ran
                 self.stats.count("dropped_stale")
@@ -243,6 +282,15 @@ class MotionBEVNode(Node):
         """Older than max_label_age_s against the newest input stamp (never with 0)."""
         limit, newest = self.params.max_label_age_s, self._newest_stamp_ns
         return limit > 0 and newest is not None and newest - stamp_ns > limit * 1e9
+
+    def _publish_odometry(self, world_to_sensor: np.ndarray, header: Any, frame: str) -> None:
+        """KISS-ICP per REP-105: odom_frame -> base_frame on ~/odometry (and /tf)."""
+        p = self.params
+        pose = odom_to_base(world_to_sensor, self._extrinsics.base_to_sensor(p.base_frame, frame))
+        self._odom_pub.publish(odometry_msg(pose, header, p.odom_frame, p.base_frame,
+                                            pose_covariance(*p.odometry_stddev)))
+        if self._tf_sink is not None:
+            self._tf_sink.send(header.stamp, p.odom_frame, p.base_frame, pose)
 
     def _on_event(self, event: StreamEvent) -> None:
         """A scan skipped by the runner, or a restart: count it and warn (throttled)."""
@@ -269,8 +317,8 @@ class MotionBEVNode(Node):
         """Stop the worker (the scan in progress finishes; queued ones are discarded)."""
         self._stop.set()
         self._queue.wake()
-        if isinstance(self._poses, OdometryPoses):
-            self._poses.close()
+        if self._odometry is not None:
+            self._odometry.close()
         self._worker.join(WORKER_JOIN_S)
 
 
@@ -296,7 +344,10 @@ def main(args: list[str] | None = None) -> int:
         try:
             rclpy.init(args=args)
         except Exception as exc:  # rcl rejects the command line (e.g. a malformed -p rule)
-            return _startup_error(f"cannot start ROS: {exc}")
+            hint = (" (a -p list must not mix integers and floats: write 0.0, or pass "
+                    "lidar_to_base as a string, lidar_to_base:='0.1 0 0.5 0 0 0')"
+                    if "Sequence should be of same type" in str(exc) else "")
+            return _startup_error(f"cannot start ROS: {exc}{hint}")
         try:
             node = MotionBEVNode()
         except (MotionBEVError, ParameterException) as exc:

@@ -55,9 +55,9 @@ def _schema_choices(path: str) -> tuple[str, ...] | None:
 
 def _param(default: Any, description: str, *, config: str | None = None,
            choices: tuple[str, ...] | None = None, bounds: tuple[float, float] | None = None,
-           dynamic: bool = False) -> Any:
+           dynamic: bool = False, any_type: bool = False) -> Any:
     meta = {"description": description, "config": config, "choices": choices,
-            "bounds": bounds, "dynamic": dynamic}
+            "bounds": bounds, "dynamic": dynamic, "any_type": any_type}
     if isinstance(default, list):
         return field(default_factory=lambda: list(default), metadata=meta)
     return field(default=default, metadata=meta)
@@ -80,8 +80,18 @@ class NodeParams:
         "odometry", "odometry: poses from odom_topic, interpolated at each cloud stamp; "
         "kiss_icp: KISS-ICP in-process, published on ~/odometry", choices=("odometry", "kiss_icp"))
     lidar_to_base: list[float] = _param(
-        [0.0] * 6, "pose of the lidar in the odometry's base frame (T_base_lidar): x y z (m) "
-        "roll pitch yaw (rad); pose of the lidar = T_world_base @ T_base_lidar")
+        [0.0] * 6, "pose of the lidar in the base frame (T_base_lidar): x y z (m) roll pitch yaw "
+        "(rad), as 6 floats, 6 integers or a string '0.1 0 0.5 0 0 0'; used when TF has no "
+        "base <- cloud frame transform; all zeros = not given", any_type=True)
+    odom_frame: str = _param(
+        "odom", "pose_source=kiss_icp: frame_id of ~/odometry and parent of the TF broadcast")
+    base_frame: str = _param(
+        "base_link", "pose_source=kiss_icp: child_frame_id of ~/odometry and of the TF broadcast")
+    publish_tf: bool = _param(
+        True, "pose_source=kiss_icp: broadcast odom_frame -> base_frame on /tf (needs tf2_ros)")
+    odometry_stddev: list[float] = _param(
+        [0.05, 0.01], "pose_source=kiss_icp: standard deviations of ~/odometry, position (m) "
+        "and rotation (rad), written on the pose covariance diagonal")
     pose_tolerance_s: float = _param(
         0.02, "how far (s) a cloud stamp may lie outside the buffered odometry and still get an "
         "extrapolated pose", bounds=(0.0, 1.0), dynamic=True)
@@ -89,7 +99,8 @@ class NodeParams:
         0.25, "how long (s, wall clock) a cloud waits for an odometry message newer than its "
         "stamp before it is dropped", bounds=(0.0, 10.0), dynamic=True)
     sensor_preset: str = _param(
-        SensorConfig().name, "sensor preset that sets grid bounds and thresholds",
+        SensorConfig().name, "sensor preset: sensor facts (FoV, range, mounting); the grid is the "
+        "model's",
         config=PRESET_FIELD, choices=tuple(preset_names()))
     config_file: str = _param(
         "", "core config YAML (may start with 'preset: NAME'); replaces sensor_preset as the base "
@@ -143,7 +154,7 @@ def descriptor(name: str) -> ParameterDescriptor:
     f = PARAM_FIELDS[name]
     meta = f.metadata
     desc = ParameterDescriptor(name=name, description=meta["description"],
-                               read_only=not meta["dynamic"])
+                               read_only=not meta["dynamic"], dynamic_typing=meta["any_type"])
     if meta["config"]:
         desc.description += f" (config: {meta['config']})"
     if meta["choices"]:
@@ -172,10 +183,28 @@ def declare(node: Any) -> NodeParams:
     for name in PARAM_FIELDS:
         node.declare_parameter(name, default_of(name), descriptor(name))
         values[name] = node.get_parameter(name).value
-    values["lidar_to_base"] = [float(v) for v in values["lidar_to_base"]]
+    values["lidar_to_base"] = numbers_of("lidar_to_base", values["lidar_to_base"])
+    values["odometry_stddev"] = [float(v) for v in values["odometry_stddev"]]
     params = NodeParams(**values)
     validate(params)
     return params
+
+
+def numbers_of(name: str, value: Any) -> list[float]:
+    """A list of floats from a double or integer array, or a string of numbers separated by
+    spaces or commas (brackets allowed); ConfigError otherwise. (rcl itself refuses a ``-p`` list
+    that mixes integers and floats, before the node starts.)"""
+    if isinstance(value, str):
+        items: Any = value.replace(",", " ").strip().strip("[]").split()
+    elif isinstance(value, (list, tuple)) and not any(isinstance(v, bool) for v in value):
+        items = value
+    else:
+        raise ConfigError(f"parameter {name}={value!r} must be a list of numbers or a string of "
+                          "numbers")
+    try:
+        return [float(v) for v in items]
+    except (TypeError, ValueError):
+        raise ConfigError(f"parameter {name}={value!r} is not a list of numbers") from None
 
 
 def validate(params: NodeParams) -> None:
@@ -189,6 +218,10 @@ def validate(params: NodeParams) -> None:
     if len(vec) != 6 or not all(math.isfinite(v) for v in vec):
         raise ConfigError(f"parameter lidar_to_base={vec} must be 6 finite numbers "
                           "(x y z roll pitch yaw)")
+    std = params.odometry_stddev
+    if len(std) != 2 or not all(math.isfinite(v) and v > 0 for v in std):
+        raise ConfigError(f"parameter odometry_stddev={std} must be 2 positive numbers "
+                          "(position m, rotation rad)")
 
 
 def build_config(params: NodeParams) -> MotionBEVConfig:

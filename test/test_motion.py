@@ -68,9 +68,9 @@ def test_fixture_no_delay_is_column_zero(fixture: dict[str, np.ndarray]) -> None
     channels = run(fixture_frames(fixture), mode="no_delay")
     for i, got in enumerate(channels):
         assert got.shape == (len(fixture[f"scan_{i}"]), 1)
-        if i < 7:
+        if i == 0:
             assert not got.any()
-        else:
+        elif i >= 7:
             np.testing.assert_array_equal(got[:, 0], fixture[f"residual_{i}"][:, 0])
 
 
@@ -208,8 +208,23 @@ def test_no_delay_equals_delayed_channel_zero(grid: str, street_frames: list) ->
     delayed = run(frames, feature_grid=grid)
     instant = run(frames, feature_grid=grid, mode="no_delay")
     assert any(ch.any() for ch in instant)
-    for full, d0 in zip(delayed, instant, strict=True):
+    for full, d0 in list(zip(delayed, instant, strict=True))[7:]:  # full windows
         np.testing.assert_array_equal(full[:, :1], d0)
+
+
+@pytest.mark.parametrize("grid", GRIDS)
+def test_no_delay_starts_with_the_scans_held(grid: str, street_frames: list) -> None:
+    """Scan k < N-1 gets the D0 of a window of the k+1 scans held: the newest min(n_last, k)
+    against the older ones; only the very first scan has none."""
+    frames = [(xyz, pose) for xyz, pose, _ in street_frames]
+    instant = run(frames[:8], feature_grid=grid, mode="no_delay")
+    assert not instant[0].any()
+    for k in range(1, 7):
+        n_prev = max(1, k + 1 - 4)
+        small = run(frames[:k + 1], feature_grid=grid, mode="no_delay", n_prev=n_prev,
+                    n_last=k + 1 - n_prev)
+        np.testing.assert_array_equal(instant[k], small[k])
+    assert all(ch.any() for ch in instant[1:]), "the moving box shows from the second scan"
 
 
 def test_reset_emits_pending_and_restarts(street_frames: list) -> None:
@@ -278,8 +293,9 @@ def test_every_scan_comes_out_once_in_order(mode: str, count: int) -> None:
     channels = MotionConfig(mode=mode).channels
     for o, m in zip(outs, sizes, strict=True):
         assert o.channels.shape == (m, channels) and o.channels.dtype == np.float32
-    if count < 8:
-        assert not any(o.channels.any() for o in outs)
+    if count < 8:  # no full window: zeros, except no-delay's start-up D0 from the 2nd scan
+        first = 1 if mode == "no_delay" else count
+        assert not any(o.channels.any() for o in outs[:first])
 
 
 def test_no_delay_reset_returns_nothing() -> None:

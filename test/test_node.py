@@ -283,7 +283,7 @@ def test_kiss_icp_without_odometry(models):
         assert [stamp_to_ns(m.header.stamp) for m in part.messages(OUTPUTS[0])] == seq.stamps
         odoms = part.messages("/motionbev/odometry")
         assert [stamp_to_ns(m.header.stamp) for m in odoms] == seq.stamps
-        assert all(m.header.frame_id == "odom" and m.child_frame_id == "lidar" for m in odoms)
+        assert all(m.header.frame_id == "odom" and m.child_frame_id == "base_link" for m in odoms)
         first = odoms[0].pose.pose  # KISS-ICP's world frame is the first scan's
         assert (first.position.x, first.position.y, first.orientation.w) == (0.0, 0.0, 1.0)
         # (the street is a corridor: its x motion is unobservable, so no accuracy check here)

@@ -182,3 +182,18 @@ def test_diagnostics_level():
     assert level_and_message(stats.take_period())[0] == DiagnosticStatus.OK  # a new period
     stats.worker_error = "RuntimeError: boom"
     assert level_and_message(stats.take_period())[0] == DiagnosticStatus.ERROR
+
+
+@pytest.mark.parametrize("value", [[0.1, 0.0, 0.5, 0.0, 0.0, 0.0], [0, 0, 1, 0, 0, 0],
+                                   "0.1 0 0.5 0 0 0", "[0.1, 0, 0.5, 0, 0, 0]"])
+def test_lidar_to_base_takes_floats_integers_or_a_string(value):
+    vec = P.numbers_of("lidar_to_base", value)
+    assert len(vec) == 6 and all(isinstance(v, float) for v in vec)
+    assert vec[2] in (0.5, 1.0)
+    assert P.descriptor("lidar_to_base").dynamic_typing
+
+
+@pytest.mark.parametrize("value", ["0.1 zero", [True] * 6, 3.0])
+def test_lidar_to_base_rejects_what_is_not_numbers(value):
+    with pytest.raises(ConfigError, match="lidar_to_base"):
+        P.numbers_of("lidar_to_base", value)

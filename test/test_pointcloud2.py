@@ -34,7 +34,7 @@ from motionbev_core.io.pointcloud2 import (
     to_scan,
     valid_xyz,
 )
-from motionbev_core.outputs import result_clouds, split_records
+from motionbev_core.outputs import label_rgb, result_clouds, split_records
 from motionbev_core.scan import Result
 from motionbev_core.stamps import stamp_to_ns
 
@@ -332,7 +332,8 @@ def test_a_labelled_cloud_is_labelled_again():
     factory = rosbags_factory(ROS2)
     old_label, old_prob = labelled(50, seed=2)
     fed_back = encode(random_records(layout(XYZI, 24), 50, seed=1),
-                      {"label": old_label, "moving_prob": old_prob}, ros2_header(), factory)
+                      {"label": old_label, "moving_prob": old_prob, "rgb": label_rgb(old_label)},
+                      ros2_header(), factory)
     scan = to_scan(fed_back)
     label, prob = labelled(50, seed=3)
     clouds = result_clouds(Result(scan=scan, label=label, moving_prob=prob), factory)
@@ -340,6 +341,7 @@ def test_a_labelled_cloud_is_labelled_again():
     names = tuple(n for n, *_ in XYZI)
     assert out.records.dtype.names == (*names, "label", "moving_prob", "rgb")
     np.testing.assert_array_equal(out.records["label"], label)
+    np.testing.assert_array_equal(bits(out.records["rgb"]), bits(label_rgb(label)))
     np.testing.assert_array_equal(bits(out.records["moving_prob"]), bits(prob))
     for name in ("moving", "static"):
         assert decode(clouds[name]).records.dtype.names == names

@@ -249,31 +249,25 @@ def simulate(out: Path,
         console.print(f"wrote {path}")
 
 
-SegPoses = Literal["kiss_icp", "gt"]
-
-
 @app.command("slam-eval")
 def slam_eval(seq_dir: Path, model: ModelOpt = None, mode: Mode = None,
               preset: Preset = None, config: ConfigOpt = None,
-              seg_poses: Annotated[SegPoses, typer.Option(
-                  help="poses the segmenter uses: kiss_icp (raw KISS-ICP, as the live node) "
-                       "or gt")] = "kiss_icp",
-              max_range: Annotated[float, typer.Option(help="KISS-ICP max range, m")] = 100.0,
+              seg_poses: Annotated[Literal["kiss-icp", "gt"], typer.Option(
+                  help="poses the segmenter uses: kiss-icp (the raw run's, as the live node "
+                       "with pose_source kiss_icp) or gt")] = "kiss-icp",
               plot: Annotated[Path | None, typer.Option(help="PNG of both trajectories and "
                                                          "the ground truth")] = None) -> None:
     """KISS-ICP on the raw scans and on our static clouds of a sequence with GT poses:
     ATE and RPE of both, ending with `ate_raw_m=<float> ate_static_m=<float>`."""
     with one_line_errors():
         from motionbev_core.io.semantickitti import KittiSequence
-        from motionbev_core.poses.kiss_icp import KissIcpOdometry
         from motionbev_core.segmenter import Segmenter
         from motionbev_core.tools.slam_eval import slam_eval as run_slam_eval
 
         seq = KittiSequence(seq_dir)
         seg = Segmenter(runtime_config(preset, mode, config, model))
         with progress(f"slam-eval {seq.name}") as on_progress:
-            result = run_slam_eval(seq, seg, lambda: KissIcpOdometry(max_range=max_range),
-                                   seg_poses, on_progress)
+            result = run_slam_eval(seq, seg, seg_poses, on_progress)
         errors = result.errors()
     rows: list[list[object]] = [["input", "frames", "ATE m", "RPE m/frame", "RPE deg/frame"]]
     for name, err in errors.items():

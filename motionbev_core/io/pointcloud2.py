@@ -178,6 +178,7 @@ def to_scan(msg: Any, stamp_ns: int | None = None) -> Scan:
         fields=cloud.records,
         header=header,
         time=cloud.time,
+        shape=(cloud.height, cloud.width) if cloud.height > 1 else None,
     )
 
 
@@ -200,8 +201,10 @@ def encode(
     extra: dict[str, np.ndarray],
     header: Any,
     msg_factory: CloudFactory,
+    shape: tuple[int, int] | None = None,
 ) -> Any:
-    """Build an unorganised little-endian PointCloud2 from ``records`` plus ``extra`` fields.
+    """Build a little-endian PointCloud2 from ``records`` plus ``extra`` fields: unorganised
+    (height 1), or ``shape`` = (height, width) for an organised cloud (rows row-major).
 
     Every input field keeps its input offset (padding bytes are copied too); each extra field
     is appended after the input point_step at the next offset aligned to its element size
@@ -232,18 +235,21 @@ def encode(
         end, align = offset + size * count, max(align, size)
         arrays[name] = arr
     point_step = -(-end // align) * align
+    height, width = (1, n) if shape is None else shape
+    if height * width != n:
+        raise CloudFormatError(f"shape {shape} does not hold {n} points")
     out = np.zeros(n, dtype=cloud_dtype(out_fields, point_step, is_bigendian=False))
     _copy_records(records, out)
     for name, arr in arrays.items():
         out[name] = arr
     return msg_factory(
         header=header,
-        height=1,
-        width=n,
+        height=height,
+        width=width,
         fields=out_fields,
         is_bigendian=False,
         point_step=point_step,
-        row_step=point_step * n,
+        row_step=point_step * width,
         data=out.view(np.uint8).reshape(-1) if n else np.zeros(0, dtype=np.uint8),
         is_dense=bool(np.isfinite(xyz_of(out)).all()),
     )

@@ -3,8 +3,8 @@
 KISS-ICP runs twice over a SemanticKITTI-layout sequence with ground-truth poses: once on every
 raw scan, once on the static output of the segmenter (exactly what ``~/static`` holds:
 static points plus, by default, the valid points outside the model's grid). The segmenter is
-fed the raw KISS-ICP poses (``pose_source: kiss_icp``, the live node's in-process odometry) or
-the ground truth. Both trajectories are scored against the ground truth:
+fed the raw KISS-ICP poses (``pose_source: kiss_icp``, the live node's in-process odometry; then
+they are the raw run) or the ground truth. Both trajectories are scored against the ground truth:
 
 - ATE: RMSE of the positions after the rigid (rotation + translation, no scale) least-squares
   alignment of the whole trajectory to the ground truth;
@@ -15,8 +15,7 @@ the ground truth. Both trajectories are scored against the ground truth:
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass, replace
-from typing import Literal
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -27,6 +26,8 @@ from motionbev_core.outputs import output_masks
 from motionbev_core.poses.kiss_icp import KissIcpOdometry
 from motionbev_core.scan import Result
 from motionbev_core.segmenter import Segmenter
+from motionbev_core.stream import StreamRunner
+from motionbev_core.tools.run import kitti_pose_source
 
 
 @dataclass(frozen=True)
@@ -82,15 +83,16 @@ class SlamEval:
         return (align @ est)[:, :3, 3]
 
 
-def slam_eval(seq: KittiSequence, segmenter: Segmenter,
-              odometry: Callable[[], KissIcpOdometry] = KissIcpOdometry,
-              seg_poses: Literal["kiss_icp", "gt"] = "kiss_icp",
+def slam_eval(seq: KittiSequence, segmenter: Segmenter, seg_poses: str = "kiss-icp",
               on_frame: Callable[[int, int], None] | None = None) -> SlamEval:
-    """Run both KISS-ICP passes over ``seq`` (see the module docstring)."""
+    """Run both KISS-ICP passes over ``seq`` (see the module docstring); the segmenter runs in
+    the stream runner with ``seg_poses`` (:func:`kitti_pose_source`: ``kiss-icp`` or ``gt``)."""
     if len(seq) < 2:
         raise DatasetError(f"{seq.seq_dir}: slam-eval needs at least 2 scans, got {len(seq)}")
-    gt = np.linalg.inv(seq.poses[0]) @ seq.poses
-    raw_icp, static_icp = odometry(), odometry()
+    runner: StreamRunner[int] = StreamRunner(segmenter, kitti_pose_source(seg_poses),
+                                             lambda i: seq.frame(i).to_scan())
+    raw_icp = KissIcpOdometry() if seg_poses == "gt" else None  # else: the runner's poses
+    static_icp = KissIcpOdometry()
     raw, static = [], []
     kept = valid = 0
 
@@ -102,12 +104,15 @@ def slam_eval(seq: KittiSequence, segmenter: Segmenter,
             kept, valid = kept + int(keep.sum()), valid + int(ok.sum())
             static.append(static_icp.register(result.scan.xyz[keep]))
 
-    for frame in seq:
-        scan = frame.to_scan()
-        raw.append(raw_icp.register(scan.xyz))
-        pose = raw[-1] if seg_poses == "kiss_icp" else gt[frame.index]
-        consume(segmenter.push(replace(scan, pose=pose)))
+    for i in range(len(seq)):
+        step = runner.push(i)
+        if step.scan is None or step.restarted:
+            why = step.skipped.text if step.skipped is not None else "the stream restarted"
+            raise DatasetError(f"{seq.seq_dir}: frame {i}: {why}; slam-eval needs every frame")
+        raw.append(step.scan.pose if raw_icp is None else raw_icp.register(step.scan.xyz))
+        consume(step.results)
         if on_frame is not None:
-            on_frame(frame.index + 1, len(seq))
-    consume(segmenter.flush())
+            on_frame(i + 1, len(seq))
+    consume(runner.flush())
+    gt = np.linalg.inv(seq.poses[0]) @ seq.poses
     return SlamEval(gt, np.stack(raw), np.stack(static), kept / max(valid, 1))

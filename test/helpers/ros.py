@@ -264,13 +264,16 @@ def publish_sequence(cloud_pub: Any, clouds: Iterable[PointCloud2], odom_pub: An
 class InProcessNode(Spinner):
     """The MotionBEVNode in this process, in its own context, spun in a thread."""
 
-    def __init__(self, domain_id: int, **params: Any) -> None:
+    def __init__(self, domain_id: int, node_kwargs: dict[str, Any] | None = None,
+                 **params: Any) -> None:
+        """``node_kwargs`` go to MotionBEVNode (e.g. an injected ``transforms`` source)."""
         from motionbev_ros.node import MotionBEVNode
 
         super().__init__(domain_id)
         overrides = [Parameter(k, value=v) for k, v in params.items()]
         try:
-            self.node = MotionBEVNode(context=self.context, parameter_overrides=overrides)
+            self.node = MotionBEVNode(context=self.context, parameter_overrides=overrides,
+                                      **(node_kwargs or {}))
         except BaseException:
             rclpy.try_shutdown(context=self.context)
             raise
