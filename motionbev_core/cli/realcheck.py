@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
-from typing import Annotated
+from typing import Annotated, Literal
 
 import typer
 
@@ -30,6 +30,9 @@ def realcheck(
     kitti_labels: Annotated[Path | None, typer.Option(help="folder of NNNNNN.label files for "
                                                       "kitti-00 scans (where they exist)")]
     = None,
+    poses: Annotated[Literal["kiss-icp", "given"], typer.Option(
+        help="kiss-icp (the node's pose source), or the recording's own poses where it has "
+             "them (KISS-ICP for the others)")] = "kiss-icp",
 ) -> None:
     """Run every real recording (KISS-ICP poses) through the models; table + bird's-eye PNGs.
 
@@ -51,10 +54,13 @@ def realcheck(
         with progress("realcheck") as on_progress:
             for i, name in enumerate(names):
                 rec = load_recording(name, data)
-                poses = rc.kiss_icp_poses(rec)
+                given = poses == "given" and rec.has_poses
+                trajectory = [s.pose for s in rec.scans] if given else rc.kiss_icp_poses(rec)
+                source = "recording's" if given else "KISS-ICP"
                 labels = rc.labels_from_folder(rec, kitti_labels if name == "kitti-00" else None)
                 for cand in candidates:
-                    rows.append(rc.check(rec, poses, cand, labels, out).row())
+                    row = rc.check(rec, trajectory, cand, labels, out, pose_source=source).row()
+                    rows.append({"recording": row.pop("recording"), "poses": source, **row})
                 on_progress(i + 1, len(names))
         out.mkdir(parents=True, exist_ok=True)
         (out / "table.json").write_text(json.dumps(rows, indent=1))
@@ -62,6 +68,6 @@ def realcheck(
         lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
         lines += ["| " + " | ".join(str(r[k]) for k in header) + " |" for r in rows]
         (out / "table.md").write_text("\n".join(lines) + "\n")
-    console.print(rows_table("reality check (KISS-ICP poses): predicted moving points per frame",
+    console.print(rows_table(f"reality check ({poses} poses): predicted moving points per frame",
                              [header] + [[r[k] for k in header] for r in rows]))
     console.print(f"wrote {out / 'table.md'}, {out / 'table.json'} and the PNGs in {out}")

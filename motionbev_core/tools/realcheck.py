@@ -24,7 +24,7 @@ from motionbev_core.evaluate import MosConfusion
 from motionbev_core.io.recordings import Recording
 from motionbev_core.io.semantickitti import MOS_MOVING, mos_classes, read_labels
 from motionbev_core.model.modelfile import load_model
-from motionbev_core.poses.kiss_icp import KissIcpOdometry
+from motionbev_core.poses.source import KissIcpPoses
 from motionbev_core.render import render_labels
 from motionbev_core.scan import LABEL_MOVING, Result, Scan
 from motionbev_core.segmenter import BUNDLED_MODELS, WEIGHTS_DIR, Segmenter
@@ -61,9 +61,8 @@ def default_candidates() -> list[Candidate]:
 
 def kiss_icp_poses(rec: Recording) -> list[np.ndarray]:
     """T_world_sensor of each scan by KISS-ICP over the recording."""
-    odom = KissIcpOdometry(max_range=100.0, min_range=0.5)
-    return [odom.register(s.xyz[s.finite], None if s.time is None else s.time[s.finite])
-            for s in rec.scans]
+    source = KissIcpPoses()
+    return [source.pose(scan) for scan in rec.scans]
 
 
 def labels_from_folder(rec: Recording, folder: Path | None) -> list[np.ndarray | None]:
@@ -120,8 +119,9 @@ class CheckResult:
 
 def check(rec: Recording, poses: list[np.ndarray], candidate: Candidate,
           labels: list[np.ndarray | None], out: Path | None = None,
-          picture_frame: int | None = None) -> CheckResult:
-    """Run ``candidate`` over the recording with ``poses``; score and draw one frame."""
+          picture_frame: int | None = None, pose_source: str = "KISS-ICP") -> CheckResult:
+    """Run ``candidate`` over the recording with ``poses`` (from ``pose_source``); score and draw
+    one frame."""
     seg = candidate.build()
     results: list[Result] = []
     for scan, pose in zip(rec.scans, poses, strict=True):
@@ -140,7 +140,7 @@ def check(rec: Recording, poses: list[np.ndarray], candidate: Candidate,
             res.confusion.add(frame_labels, result.label, scan.xyz, where=f"{rec.name} scan {i}")
             res.labelled_frames += 1
         if out is not None and i == frame:
-            res.picture = _draw(rec, i, scan, result, labels[i], candidate, out)
+            res.picture = _draw(rec, i, scan, result, labels[i], candidate, out, pose_source)
     return res
 
 
@@ -151,7 +151,7 @@ def _picture_frame(labels: list[np.ndarray | None]) -> int:
 
 
 def _draw(rec: Recording, i: int, scan: Scan, result: Result, labels: np.ndarray | None,
-          candidate: Candidate, out: Path) -> Path:
+          candidate: Candidate, out: Path, pose_source: str) -> Path:
     finite = scan.xyz[scan.finite]
     extent = float(min(50.0, max(10.0, np.percentile(np.hypot(finite[:, 0], finite[:, 1]), 95))))
     gt = None if labels is None else mos_classes(labels) == MOS_MOVING
@@ -160,4 +160,4 @@ def _draw(rec: Recording, i: int, scan: Scan, result: Result, labels: np.ndarray
     return render_labels(scan.xyz, result.label, Path(out) / f"{rec.name}--{slug}.png",
                          gt_moving=gt, extent=extent,
                          title=f"{rec.name} scan {i}: {candidate.name}, {n_moving} moving "
-                               "(KISS-ICP poses)")
+                               f"({pose_source} poses)")

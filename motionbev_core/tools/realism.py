@@ -22,7 +22,7 @@ from motionbev_core.grid import PolarGrid
 from motionbev_core.io.recordings import Recording
 from motionbev_core.io.semantickitti import MOS_MOVING, mos_classes
 from motionbev_core.motion import MotionWindow
-from motionbev_core.poses.kiss_icp import KissIcpOdometry
+from motionbev_core.poses.source import KissIcpPoses
 from motionbev_core.scan import Scan
 
 GROUND_CELL_M = 1.0
@@ -78,11 +78,11 @@ def simulated_frames(sensor: str, frames: int, seed: int) -> list[Frame]:
     return out
 
 
-def kiss_icp_poses(frames: list[Frame], max_range: float = 100.0) -> None:
+def kiss_icp_poses(frames: list[Frame]) -> None:
     """Replace each frame's pose by KISS-ICP's (one odometry run over the sequence)."""
-    odom = KissIcpOdometry(max_range=max_range, min_range=0.5)
+    source = KissIcpPoses()
     for f in frames:
-        f.pose = odom.register(f.xyz, f.time)
+        f.pose = source.pose(Scan(f.xyz, stamp_ns=0, time=f.time))
 
 
 def ground_roughness(xyz: np.ndarray) -> tuple[np.ndarray, float]:
