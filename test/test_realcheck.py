@@ -14,6 +14,7 @@ from typer.testing import CliRunner
 from motionbev_core.cli.main import app
 from motionbev_core.config import load_preset
 from motionbev_core.io.recordings import Recording, default_data_root
+from motionbev_core.scan import Scan
 from motionbev_core.tools.realcheck import baseline_candidate, check, labels_from_folder
 
 
@@ -95,3 +96,14 @@ def test_kitti_tool_takes_kiss_icp_poses():
     assert np.allclose(poses[0], np.eye(4)) and len(poses) == 10
     assert np.all((steps > 0.55) & (steps < 0.9)) and np.all(np.abs(given - 0.86) < 0.03)
     assert np.abs(steps - given).max() > 0.03
+
+
+def test_recording_poses_are_the_scans_own_or_one_clear_error(street_recording):
+    from motionbev_core.errors import DatasetError
+    from motionbev_core.tools.realcheck import recording_poses
+
+    rec, poses = street_recording
+    assert all(np.array_equal(a, b) for a, b in zip(recording_poses(rec), poses, strict=True))
+    bare = Recording("bare", "hdl64", [Scan(s.xyz, s.stamp_ns) for s in rec.scans], rec.labels)
+    with pytest.raises(DatasetError, match="have no pose"):
+        recording_poses(bare)

@@ -55,7 +55,7 @@ def realcheck(
             for i, name in enumerate(names):
                 rec = load_recording(name, data)
                 given = poses == "given" and rec.has_poses
-                trajectory = [s.pose for s in rec.scans] if given else rc.kiss_icp_poses(rec)
+                trajectory = rc.recording_poses(rec) if given else rc.kiss_icp_poses(rec)
                 source = "recording's" if given else "KISS-ICP"
                 labels = rc.labels_from_folder(rec, kitti_labels if name == "kitti-00" else None)
                 for cand in candidates:

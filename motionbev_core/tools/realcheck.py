@@ -20,6 +20,7 @@ import numpy as np
 
 from motionbev_core.baseline import baseline_segmenter
 from motionbev_core.config import MotionBEVConfig
+from motionbev_core.errors import DatasetError
 from motionbev_core.evaluate import MosConfusion
 from motionbev_core.io.recordings import Recording
 from motionbev_core.io.semantickitti import MOS_MOVING, mos_classes, read_labels
@@ -63,6 +64,15 @@ def kiss_icp_poses(rec: Recording) -> list[np.ndarray]:
     """T_world_sensor of each scan by KISS-ICP over the recording."""
     source = KissIcpPoses()
     return [source.pose(scan) for scan in rec.scans]
+
+
+def recording_poses(rec: Recording) -> list[np.ndarray]:
+    """The recording's own poses (DatasetError when a scan has none)."""
+    poses = [s.pose for s in rec.scans]
+    missing = [i for i, p in enumerate(poses) if p is None]
+    if missing:
+        raise DatasetError(f"{rec.name}: scans {missing[:5]} have no pose")
+    return [p for p in poses if p is not None]
 
 
 def labels_from_folder(rec: Recording, folder: Path | None) -> list[np.ndarray | None]:
