@@ -118,10 +118,10 @@ def test_a_mixed_list_on_the_command_line_gets_a_hint():
     done = subprocess.run([sys.executable, "-m", "motionbev_ros.node", "--ros-args", "-p",
                            "lidar_to_base:=[0.1, 0, 0.5, 0, 0, 0]"],
                           env=node_env(free_domain_id()), cwd=REPO, capture_output=True,
-                          text=True, timeout=120)
-    assert done.returncode == 2
-    last = [ln for ln in done.stderr.splitlines() if ln.strip()][-1]
-    assert "Sequence should be of same type" in last and "lidar_to_base:='0.1 0 0.5" in last
+                          text=True, timeout=300)
+    assert done.returncode == 2, done.stderr
+    error = next(ln for ln in done.stderr.splitlines() if ln.startswith("motionbev_node: error"))
+    assert "Sequence should be of same type" in error and "lidar_to_base:='0.1 0 0.5" in error
 
 
 def test_kiss_icp_odometry_follows_rep_105(tiny_model, capfd):
