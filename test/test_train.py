@@ -217,6 +217,20 @@ def test_intensity_augmentation_scales_or_blanks_the_intensity_feature():
     np.testing.assert_array_equal(plain.features[:, 8], points[rows, 3])
 
 
+def test_blank_motion_zeroes_the_channels_and_trains_moving_points_as_static():
+    rng = np.random.default_rng(5)
+    m = 1000
+    points = np.column_stack([rng.uniform(-20, 20, (m, 2)), rng.uniform(-2, 1, m),
+                              rng.random(m)]).astype(np.float32)
+    labels = np.where(np.arange(m) < m // 2, 252, 40).astype(np.uint32)
+    frame = FrameRef("00", "000000", data=FrameData(points, labels, np.ones((m, 8), np.float32)))
+    runtime = load_train_config_default().runtime_config()
+    normal = MosDataset([frame], runtime, AugmentConfig(enabled=True))[0]
+    assert normal.motion.all() and (normal.target == 1).any()   # 1 = moving voxel target
+    blank = MosDataset([frame], runtime, AugmentConfig(enabled=True, blank_motion=1.0))[0]
+    assert not blank.motion.any() and not (blank.target == 1).any()
+
+
 # ---------------------------------------------------------------- data and cache
 
 

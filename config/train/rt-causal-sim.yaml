@@ -17,7 +17,7 @@ arch:
   preset: motionbev-rt                 # grid 160x128x16, width 6
 optim: {lr: 0.02, momentum: 0.9, weight_decay: 1.0e-4, warmup_iterations: 100, gamma: 0.92}
 augment: {rotate: true, flip_x: true, flip_y: true, translate_std_m: [0.2, 0.2, 0.1],
-          intensity_gain: [0.1, 2.0], intensity_zero: 0.1}
+          intensity_gain: [0.1, 2.0], intensity_zero: 0.1, blank_motion: 0.05}
 loss: {ce_weight: 1.0, lovasz_weight: 1.0, class_weights: inverse_sqrt}
 epochs: 30
 batch_size: 2

@@ -74,6 +74,9 @@ class AugmentConfig(_Strict):
     # with probability intensity_zero, so one model copes with every sensor's intensity scale.
     intensity_gain: tuple[float, float] | None = None
     intensity_zero: float = Field(0.0, ge=0, le=1)
+    # With this probability a scan's motion channels are zeroed and its moving points trained as
+    # static: without motion evidence nothing is moving (against guesses from shape alone).
+    blank_motion: float = Field(0.0, ge=0, le=1)
 
     @model_validator(mode="after")
     def _check(self) -> AugmentConfig:
