@@ -9,7 +9,7 @@ data:
   train: [train/sequences/00, train/sequences/01, train/sequences/02, train/sequences/03, train/sequences/04, train/sequences/05, train/sequences/06, train/sequences/07, train/sequences/08, train/sequences/09, train/sequences/10, train/sequences/11, train/sequences/12, train/sequences/13, train/sequences/14, train/sequences/15]
   val: [val/sequences/00, val/sequences/01, val/sequences/02]
   cache_dir: ../../out/cache2
-  frames_per_epoch: 300
+  frames_per_epoch: 150
 runtime:                          # the MotionBEVConfig the model runs under
   preset: hdl64
   motion: {mode: no_delay}
