@@ -138,9 +138,13 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("split", type=Path, help="a simdata split folder (manifest.json)")
     parser.add_argument("--model", action="append", required=True, help="MODE=PATH")
     parser.add_argument("--out", type=Path, default=None)
+    parser.add_argument("--sequences", nargs="+", help="only these sequence names")
+    parser.add_argument("--manifest", type=Path, help="default: SPLIT/manifest.json")
     args = parser.parse_args(argv)
     models = dict(m.split("=", 1) for m in args.model)
-    manifest = json.loads((args.split / "manifest.json").read_text())
+    manifest = json.loads((args.manifest or args.split / "manifest.json").read_text())
+    if args.sequences:
+        manifest = [e for e in manifest if e["name"] in args.sequences]
     tallies: dict[str, Tally] = defaultdict(Tally)
     for e in manifest:
         tags = ["all", f"sensor {e['sensor']}", f"family {e['family']}"]
@@ -148,10 +152,11 @@ def main(argv: list[str] | None = None) -> None:
                           {k: Path(v) for k, v in models.items()}, tallies)
         print(f"{e['name']} {e['family']} {e['sensor']}: " + ", ".join(
             f"{k} {100 * (tallies[k].iou('all') or 0):.1f}" for k in sorted(tallies)), flush=True)
-    report = {k: {"frames": t.frames, "false_moving_per_frame": t.counts["all"][1] / t.frames,
-                  "scores": t.summary()} for k, t in tallies.items()}
-    if args.out is not None:
-        args.out.write_text(json.dumps(report, indent=1))
+        if args.out is not None:   # after every sequence, so a cut-short run leaves its numbers
+            report = {k: {"frames": t.frames, "sequences_done": e["name"],
+                          "false_moving_per_frame": t.counts["all"][1] / t.frames,
+                          "scores": t.summary()} for k, t in tallies.items()}
+            args.out.write_text(json.dumps(report, indent=1))
     for k, t in sorted(tallies.items()):
         keys = ["all", *(f"all|{lo:g}-{hi:g} m" for lo, hi in BANDS), "all|large < 10 m",
                 "all|large", "all|car"]
