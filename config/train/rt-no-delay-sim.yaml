@@ -6,8 +6,8 @@
 # Relative paths are relative to this file.
 data:
   root: ../../out/sim2
-  train: [train/sequences/00, train/sequences/01, train/sequences/02, train/sequences/03, train/sequences/04, train/sequences/05, train/sequences/06, train/sequences/07, train/sequences/08, train/sequences/09, train/sequences/10, train/sequences/11, train/sequences/12, train/sequences/13, train/sequences/14, train/sequences/15]
-  val: [val/sequences/00, val/sequences/01, val/sequences/02]
+  train: [train/sequences/00, train/sequences/01, train/sequences/02, train/sequences/03, train/sequences/04, train/sequences/05, train/sequences/06, train/sequences/07, train/sequences/08]
+  val: [val/sequences/00, val/sequences/01]
   cache_dir: ../../out/cache2
   frames_per_epoch: 150
 runtime:                          # the MotionBEVConfig the model runs under
@@ -15,7 +15,7 @@ runtime:                          # the MotionBEVConfig the model runs under
   motion: {mode: no_delay}
 arch:
   preset: motionbev-rt                 # grid 160x128x16, width 6
-optim: {lr: 0.02, momentum: 0.9, weight_decay: 1.0e-4, warmup_iterations: 100, gamma: 0.92}
+optim: {lr: 0.02, momentum: 0.9, weight_decay: 1.0e-4, warmup_iterations: 30, gamma: 0.92}
 augment: {rotate: true, flip_x: true, flip_y: true, translate_std_m: [0.2, 0.2, 0.1],
           intensity_gain: [0.1, 2.0], intensity_zero: 0.1, blank_motion: 0.05}
 loss: {ce_weight: 1.0, lovasz_weight: 1.0, class_weights: inverse_sqrt}

@@ -4,20 +4,22 @@
 # Families and sensors are split so that selection and test see none of the training ones:
 #   train: cruise, stop_and_go, highway on hdl64, vlp16, vlp32, os1-128
 #   val (model selection): the turn family
-#   test (held out, reported only): standstill family, turn family (other seeds), and the
-#   os1-64 sensor, never trained on, on every family.
+#   test (held out, reported only): the standstill and turn families (turn: other seeds than
+#   val), the os1-64 sensor (never trained on), and cruise / highway on new seeds.
 # Poses: KISS-ICP run on the simulated scans (poses.txt); the true ones are in poses_gt.txt.
 pose_source: kiss-icp
 splits:
   train:
     seed: 1000
     sequences: 16
+    made: 9            # the bundled models were trained on these 9 (all there was time for)
     frames: 50
     families: {cruise: 0.4, stop_and_go: 0.35, highway: 0.25}
     sensors: {hdl64: 0.4, vlp16: 0.15, vlp32: 0.2, os1-128: 0.25}
   val:
     seed: 2000
     sequences: 3
+    made: 2
     frames: 40
     families: {turn: 1.0}
     sensors: {hdl64: 0.34, vlp32: 0.33, os1-128: 0.33}

@@ -1,7 +1,8 @@
 """Simulated training / validation / test data from a plan (YAML), with a manifest.
 
 Each split has ``sequences`` sequences; sequence i uses seed ``sequence_seed(seed, i)``; scenario
-families and sensors are allotted in proportion to the split's weights. Sequences are written
+families and sensors are allotted in proportion to the split's weights over all of them, and the
+first ``made`` (default: all) are written. Sequences are written
 into ``<out>/<split>/sequences/NN`` via a temporary folder, so an interrupted run leaves no
 half-written sequence and a rerun skips finished ones. ``<out>/<split>/manifest.json`` lists
 every sequence's family, sensor, seed and style.
@@ -48,8 +49,9 @@ def plan_split(spec: dict[str, Any]) -> list[dict[str, Any]]:
     n, seed = int(spec["sequences"]), int(spec["seed"])
     families = _allot(spec["families"], n, np.random.default_rng([seed, 7]))
     sensors = _allot(spec["sensors"], n, np.random.default_rng([seed, 8]))
+    made = int(spec.get("made", n))   # only the first ``made`` of them are written
     return [{"name": f"{i:02d}", "seed": sequence_seed(seed, i), "family": families[i],
-             "sensor": sensors[i], "frames": int(spec["frames"])} for i in range(n)]
+             "sensor": sensors[i], "frames": int(spec["frames"])} for i in range(min(n, made))]
 
 
 def write_split(out: Path, split: str, spec: dict[str, Any], pose_source: str,
