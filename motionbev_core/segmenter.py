@@ -32,8 +32,8 @@ from motionbev_core.motion_kernels import warm_up as warm_up_motion
 from motionbev_core.scan import LABEL_UNKNOWN, Result, Scan
 
 WEIGHTS_DIR = Path(__file__).resolve().parent / "weights"
-BUNDLED_MODELS = {"delayed": "motionbev-lite-delayed.pt", "no_delay": "motionbev-lite-no-delay.pt",
-                  "causal": "motionbev-lite-causal.pt"}
+BUNDLED_MODELS = {"delayed": "motionbev-rt-delayed.pt", "no_delay": "motionbev-rt-no-delay.pt",
+                  "causal": "motionbev-rt-causal.pt"}
 
 
 def bundled_model_path(mode: str) -> Path:
