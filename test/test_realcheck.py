@@ -59,7 +59,7 @@ def test_cli_runs_the_single_labelled_frame(tmp_path: Path):
         app, ["realcheck", "--recording", "kitti-single", "--out", str(tmp_path)])
     assert result.exit_code == 0, result.output
     rows = json.loads((tmp_path / "table.json").read_text())
-    assert {r["model"] for r in rows} >= {"motionbev-rt-delayed", "baseline (delayed)"}
+    assert {r["model"] for r in rows} >= {"motionbev-lite-delayed", "baseline (delayed)"}
     assert all(r["labelled"] == 1 and r["points/frame"] == 123389 for r in rows)
     # one frame: no motion channel can be non-zero, so the baseline finds nothing
     assert next(r for r in rows if r["model"] == "baseline (delayed)")["moving/frame"] == 0
