@@ -286,6 +286,7 @@ class MotionBEVNode(Node):
     def _publish_odometry(self, world_to_sensor: np.ndarray, header: Any, frame: str) -> None:
         """KISS-ICP per REP-105: odom_frame -> base_frame on ~/odometry (and /tf)."""
         p = self.params
+        assert self._odom_pub is not None, "odometry is published with pose_source kiss_icp only"
         pose = odom_to_base(world_to_sensor, self._extrinsics.base_to_sensor(p.base_frame, frame))
         self._odom_pub.publish(odometry_msg(pose, header, p.odom_frame, p.base_frame,
                                             pose_covariance(*p.odometry_stddev)))

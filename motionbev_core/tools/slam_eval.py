@@ -109,7 +109,9 @@ def slam_eval(seq: KittiSequence, segmenter: Segmenter, seg_poses: str = "kiss-i
         if step.scan is None or step.restarted:
             why = step.skipped.text if step.skipped is not None else "the stream restarted"
             raise DatasetError(f"{seq.seq_dir}: frame {i}: {why}; slam-eval needs every frame")
-        raw.append(step.scan.pose if raw_icp is None else raw_icp.register(step.scan.xyz))
+        pose = step.scan.pose
+        assert pose is not None, "the stream runner poses every scan it returns"
+        raw.append(pose if raw_icp is None else raw_icp.register(step.scan.xyz))
         consume(step.results)
         if on_frame is not None:
             on_frame(i + 1, len(seq))
