@@ -15,6 +15,7 @@ import yaml
 from helpers.scenes import street
 from test_baseline import write_street_sequence
 
+from motionbev_core.config import GridConfig, load_preset
 from motionbev_core.errors import CheckpointError, ConfigError, DatasetError
 from motionbev_core.grid import PolarGrid
 from motionbev_core.io.semantickitti import MOS_IGNORE, MOS_MOVING, MOS_STATIC, write_sequence
@@ -296,7 +297,9 @@ def test_config_derives_the_runtime_from_the_arch_and_mode():
                                  Path("/tmp"))
     runtime, arch = cfg.runtime_config(), cfg.arch_config()
     assert runtime.grid.size == arch.grid_size == (32, 32, 8)
-    assert runtime.grid.mask_out_of_grid and runtime.grid.rho_max == 40.0
+    # a preset holds sensor facts only: the grid bounds are the default (paper) ones
+    assert runtime.grid.mask_out_of_grid and runtime.grid.rho_max == GridConfig().rho_max
+    assert runtime.sensor.range_m == load_preset("vlp16").sensor.range_m
     assert arch.motion_channels == 1
     bad = {"data": {"train": ["x"]}, "runtime": {"motion": {"mode": "no_delay"}},
            "arch": {"preset": "motionbev", "overrides": {"motion_channels": 8}}}
