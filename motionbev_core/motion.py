@@ -183,8 +183,8 @@ class MotionWindow:
     with all N channels; flush() returns the rest. ``no_delay``: push() returns this scan's
     "appeared" channel D0 at once; while fewer than N scans are held (start-up, after a reset)
     it compares the newest min(n_last, held - 1) scans with the older ones (zeros for the
-    first scan only). ``causal``: push()
-    returns this scan's N channels at once, from the last windows' images (``motion_causal``).
+    first scan only). ``causal``: push() returns this scan's N channels at once, from the last
+    windows' images (``motion_causal``; start-up windows as in no_delay, so channel 0 is D0).
     """
 
     def __init__(self, motion: MotionConfig, grid: GridConfig | None = None) -> None:
@@ -224,8 +224,8 @@ class MotionWindow:
             oldest = self._frames.popleft()
             if self._delayed:
                 return [oldest.output()]
-        elif held >= 2 and self.cfg.mode == "no_delay":
-            # start-up: D0 from the scans held so far (newest up to n_last vs the older ones)
+        elif held >= 2 and not self._delayed:
+            # start-up: the window of the scans held so far (newest up to n_last vs the older)
             self._update(max(1, held - self.cfg.n_last))
         return [] if self._delayed else [frame.output()]
 

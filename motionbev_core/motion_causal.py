@@ -9,8 +9,8 @@ points, brought into the frame of the image's newest scan:
 - channel k < n_last: the "appeared" image of the window that ended k scans ago;
 - channel n_last + k, k < n_prev: the "vanished" image of the window that ended k scans ago.
 
-Channel 0 is therefore ``no_delay``'s D0. Images not computed yet (the first scans after a
-start or reset) give zeros.
+Channel 0 is therefore ``no_delay``'s D0 (start-up windows included: from the second scan on,
+the scans held so far). Images not computed yet (older than the start or a reset) give zeros.
 """
 
 from __future__ import annotations

@@ -37,19 +37,19 @@ def test_config_channels_and_delay():
 
 
 @pytest.mark.parametrize("feature_grid", ["reference", "network"])
-def test_shapes_zeros_before_full_and_channel0_is_d0(feature_grid: str):
+def test_shapes_start_up_and_channel0_is_d0(feature_grid: str):
     frames = street_frames(frames=14)
     causal = stream(frames, "causal", feature_grid)
     d0 = stream(frames, "no_delay", feature_grid)
     for i, (c, d) in enumerate(zip(causal, d0, strict=True)):
         assert c.shape == (len(frames[i][0]), N) and c.dtype == np.float32
-        if i < N - 1:
+        if i == 0:
             assert not c.any()
         np.testing.assert_array_equal(c[:, 0], d[:, 0])
-    # channels of windows that ended k scans ago exist only once k windows are done
-    for i in range(N - 1, 14):
-        done = i - (N - 1)          # older windows available
-        for k in range(done + 1, 4):
+    # windows start at the second scan: at scan i, the window that ended k scans ago exists
+    # only for k < i
+    for i in range(4):
+        for k in range(i, 4):
             assert not causal[i][:, k].any() and not causal[i][:, 4 + k].any()
     assert causal[-1][:, 1:4].any() and causal[-1][:, 4:].any()
 
