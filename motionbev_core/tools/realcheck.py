@@ -138,8 +138,9 @@ def check(rec: Recording, poses: list[np.ndarray], candidate: Candidate,
         results += seg.push(replace(scan, pose=pose))
     results += seg.flush()
     by_stamp = {r.scan.stamp_ns: r for r in results}
-    res = CheckResult(rec.name, candidate.name, candidate.cfg.motion.mode, [], [],
-                      candidate.cfg.motion.window)
+    motion = candidate.cfg.motion   # no_delay and causal start from the second scan
+    res = CheckResult(rec.name, candidate.name, motion.mode, [], [],
+                      motion.window if motion.mode == "delayed" else 2)
     frame = picture_frame if picture_frame is not None else _picture_frame(labels)
     for i, scan in enumerate(rec.scans):
         result = by_stamp[scan.stamp_ns]
