@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import sys
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -294,8 +293,8 @@ def main() -> None:
     stopped = signals.install()
     try:
         app()
-    except SystemExit:
+    except (SystemExit, KeyboardInterrupt):
         if stopped.exit_code is None:
             raise
-        sys.exit(stopped.exit_code)
+        stopped.exit()
 

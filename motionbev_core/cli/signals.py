@@ -35,6 +35,14 @@ class StopState:
         print(f"{signal.Signals(signum).name} again: still cleaning up, please wait",
               file=sys.stderr)
 
+    def exit(self) -> None:
+        """Exit with :attr:`exit_code`, ignoring further stop signals: interpreter shutdown puts
+        Python's handlers back to the default action, so a late second Ctrl-C would otherwise
+        kill the process on its way out."""
+        for sig in STOP_SIGNALS:
+            signal.signal(sig, signal.SIG_IGN)
+        sys.exit(self.exit_code)
+
 
 def install() -> StopState:
     """Route SIGINT and SIGTERM through one :class:`StopState` (call from the main thread)."""

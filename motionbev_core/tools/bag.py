@@ -300,6 +300,7 @@ class BagSegmentJob:
             poses = self._pose_source(reader, summary)
             summary.pose_source = poses.name
             segmenter = Segmenter(self.cfg, self.model_path)
+            segmenter.warmup()   # compile before any output exists (a Ctrl-C then leaves none)
             summary.model = segmenter.model_name
             with BagWriter(self.output, self.storage, self.overwrite,
                            custom_data=self._custom_data(summary)) as writer:
