@@ -25,8 +25,8 @@
 
   <!-- Python dependencies with rosdep keys. Debian/Ubuntu packages may be older than
        requirements.txt asks (pydantic >= 2.6, typer >= 0.12): the README's pip step installs
-       requirements-apt-jazzy.txt, which also brings what has no rosdep key at all:
-       torch (CPU wheel), kiss-icp, rosbags, mcap, mcap-ros1-support, velodyne-decoder. -->
+       requirements.txt, which also brings what has no rosdep key at all:
+       torch (CPU wheel), numba (>= 0.61, newer than apt's), kiss-icp, rosbags, mcap, mcap-ros1-support, velodyne-decoder. -->
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
   <exec_depend>python3-pydantic</exec_depend>

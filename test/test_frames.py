@@ -4,6 +4,9 @@ warning that names both frames."""
 from __future__ import annotations
 
 import numpy as np
+import pytest
+
+pytest.importorskip("rclpy", reason="needs ROS 2: the ros extra or a sourced Jazzy")
 
 from motionbev_core.transforms import pose_from_xyzrpy
 from motionbev_ros.frames import Extrinsics

@@ -10,6 +10,9 @@ import time
 
 import numpy as np
 import pytest
+
+pytest.importorskip("rclpy", reason="needs ROS 2: the ros extra or a sourced Jazzy")
+
 from helpers.ros import (
     REPO,
     InProcessNode,

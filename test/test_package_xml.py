@@ -12,13 +12,15 @@ REPO = Path(__file__).resolve().parents[1]
 # requirement name -> rosdep key (rosdistro rosdep/python.yaml has these for Ubuntu noble)
 ROSDEP_KEYS = {"numpy": "python3-numpy", "pyyaml": "python3-yaml", "pydantic": "python3-pydantic",
                "typer": "python3-typer", "rich": "python3-rich", "matplotlib": "python3-matplotlib"}
-PIP_ONLY = {"torch", "kiss-icp", "rosbags", "mcap", "mcap-ros1-support", "velodyne-decoder"}
+PIP_ONLY = {"torch", "numba", "kiss-icp", "rosbags", "mcap", "mcap-ros1-support",
+            "velodyne-decoder"}
 PYPI_ROS_WHEEL = re.compile(r"^ros-jazzy-")
 # import name -> rosdep key where they differ
 IMPORT_KEYS = {"tf2_ros": "tf2_ros_py", "numpy": "python3-numpy", "yaml": "python3-yaml",
                "pydantic": "python3-pydantic", "typer": "python3-typer", "rich": "python3-rich",
                "matplotlib": "python3-matplotlib"}
-PIP_ONLY_IMPORTS = {"torch", "rosbags", "kiss_icp", "mcap", "mcap_ros1", "velodyne_decoder"}
+PIP_ONLY_IMPORTS = {"torch", "numba", "rosbags", "kiss_icp", "mcap", "mcap_ros1",
+                    "velodyne_decoder"}
 STDLIB_AND_OURS = set(sys.stdlib_module_names) | {"motionbev_core", "motionbev_ros"}
 
 
