@@ -31,6 +31,8 @@
     max_gap_s: 1.0                  # larger stamp gaps / going back restart the window
     model_path: ""                  # TorchScript model file; "" = bundled default for the mode
     device: cpu                     # cpu | cuda | auto                              (model.device)
+    evidence_gate: true             # moving clusters need motion residual (gate.enabled)
+    gate_min_share: 0.2             # of their cells near a residual         (gate.min_share)
     num_threads: 2                  # torch threads = cores the node has alone; 1 if shared (model.num_threads)
 
     # --- outputs (read-only unless marked) ---

@@ -146,6 +146,22 @@ class ModelConfig(_Strict):
         return self
 
 
+class GateConfig(_Strict):
+    """The motion-evidence gate on the network's moving labels (``motionbev_core.evidence``)."""
+
+    enabled: bool = True
+    min_share: float = 0.2   # of a moving cluster's BEV columns near a motion residual
+    min_cells: int = 1       # and at least this many of them
+    dilate: int = 1          # columns: how near a residual counts as near
+
+    @model_validator(mode="after")
+    def _check(self) -> GateConfig:
+        _require(0 <= self.min_share <= 1, "gate.min_share", "must be in [0, 1]")
+        _require(self.min_cells >= 0, "gate.min_cells", "must be >= 0")
+        _require(self.dilate >= 0, "gate.dilate", "must be >= 0")
+        return self
+
+
 class SensorConfig(_Strict):
     """Facts about the LiDAR (a preset): field of view, range, typical mounting height.
 
@@ -177,6 +193,7 @@ class MotionBEVConfig(_Strict):
     grid: GridConfig = GridConfig()
     motion: MotionConfig = MotionConfig()
     model: ModelConfig = ModelConfig()
+    gate: GateConfig = GateConfig()
 
     def with_overrides(self, **sections: dict[str, Any]) -> MotionBEVConfig:
         """A copy with fields replaced: ``with_overrides(motion={"mode": "no_delay"})``."""

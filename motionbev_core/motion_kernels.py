@@ -13,10 +13,11 @@ from typing import Any
 import numba
 import numpy as np
 
-_JIT: dict[str, Any] = {"nogil": True, "cache": True, "error_model": "numpy"}
+# numba options of every compiled loop in the package (cached on disk, GIL released)
+JIT_OPTIONS: dict[str, Any] = {"nogil": True, "cache": True, "error_model": "numpy"}
 
 
-@numba.njit(**_JIT)
+@numba.njit(**JIT_OPTIONS)
 def reference_keys(x: np.ndarray, y: np.ndarray, z: np.ndarray, yaw: np.ndarray,
                    consts: np.ndarray, rows: int, cols: int, limit_yaw: bool,
                    out: np.ndarray) -> None:
@@ -47,7 +48,7 @@ def reference_keys(x: np.ndarray, y: np.ndarray, z: np.ndarray, yaw: np.ndarray,
         out[i] = int(np.floor(row) * f_cols + np.floor(col))
 
 
-@numba.njit(**_JIT)
+@numba.njit(**JIT_OPTIONS)
 def span_into(keys: np.ndarray, z: np.ndarray, bounds: np.ndarray) -> None:
     """bounds[k] = (max(bounds[k, 0], z), min(bounds[k, 1], z)) for every point (key k); one
     [cells, 2] array, so that each point touches one cache line."""

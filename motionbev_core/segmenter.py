@@ -20,6 +20,8 @@ import torch
 
 from motionbev_core.config import MotionBEVConfig
 from motionbev_core.errors import ModelConfigError, PoseError
+from motionbev_core.evidence import EvidenceGate
+from motionbev_core.evidence import warm_up as warm_up_gate
 from motionbev_core.grid import PolarGrid, PolarProjection, clean_intensity
 from motionbev_core.model.modelfile import (
     LoadedModel,
@@ -109,6 +111,8 @@ class Segmenter:
         self.cfg = self.predictor.cfg
         self.grid = PolarGrid(self.cfg.grid)
         self.window = MotionWindow(self.cfg.motion, self.cfg.grid)
+        self.gate = EvidenceGate(self.cfg.gate, self.cfg.grid)
+        self.gate_rejected = 0  # points the evidence gate turned from moving to static
         self.resets = 0
         self.bad_intensity = 0  # points whose intensity was NaN / Inf (fed to the network as 0)
         self.unscored = 0       # in-grid points the predictor gave no finite probability (255)
@@ -191,8 +195,10 @@ class Segmenter:
 
     def warmup(self, runs: int = 2) -> None:
         """Label a dummy scan so the first real scans are not slow (TorchScript optimises on
-        its first calls) and compile the motion window's loops. Leaves the window untouched."""
+        its first calls) and compile the motion window's and the gate's loops. Leaves the
+        window untouched."""
         warm_up_motion()
+        warm_up_gate()
         rng = np.random.default_rng(0)
         n = 2048
         rho = rng.uniform(self.cfg.grid.rho_min, self.cfg.grid.rho_max, n)
@@ -228,15 +234,20 @@ class Segmenter:
         label = np.full(len(scan), LABEL_UNKNOWN, dtype=np.uint8)
         moving_prob = np.full(len(scan), np.nan, dtype=np.float32)
         in_grid = channels if len(pending.sel) == len(channels) else channels[pending.sel]
+        t1 = t0
         if len(point_idx):
             pred, prob = self.predictor.predict(proj, scan.xyz[point_idx], in_grid)
             unscored = ~np.isfinite(prob)
             if unscored.any():  # never a 0/1 label without a probability
                 pred = np.where(unscored, LABEL_UNKNOWN, pred).astype(np.uint8)
                 self.unscored += int(unscored.sum())
-            label[point_idx], moving_prob[point_idx] = pred, prob
+            t1 = time.perf_counter()
+            gated = self.gate.apply(proj.cell_key, pred, prob, in_grid)
+            self.gate_rejected += gated.rejected_points
+            label[point_idx], moving_prob[point_idx] = gated.label, gated.prob
         timings = dict(pending.timings_ms)
-        timings["network"] = (time.perf_counter() - t0) * 1e3
+        t2 = time.perf_counter()
+        timings["network"], timings["gate"] = (t1 - t0) * 1e3, (t2 - t1) * 1e3
         timings["total"] = sum(timings.values())
         image = self._motion_image(proj, in_grid) if self.motion_bev else None
         return Result(scan=scan, label=label, moving_prob=moving_prob, timings_ms=timings,

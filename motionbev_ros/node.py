@@ -257,8 +257,9 @@ class MotionBEVNode(Node):
         stale_before = (self._newest_stamp_ns - int(p.max_label_age_s * 1e9)
                         if p.max_label_age_s > 0 and self._newest_stamp_ns is not None else None)
         # (checked again before publishing, against the newest stamp by then)
-        stale, bad_intensity = seg.dropped_stale, seg.bad_intensity
+        stale, bad_intensity, gated = seg.dropped_stale, seg.bad_intensity, seg.gate_rejected
         step = self._runner.push(msg, stale_before_ns=stale_before)
+        self.stats.count("gate_rejected", seg.gate_rejected - gated)
         if seg.dropped_stale != stale:
             self.stats.count("dropped_stale", seg.dropped_stale - stale)
             self._log.warn("stale", f"dropped {seg.dropped_stale - stale} label(s) older than "

@@ -118,6 +118,12 @@ class NodeParams:
         "model.num_threads", "torch CPU threads of the worker (the node adds one DDS executor "
         "thread, mostly waiting): the cores the node has to itself, 2 on a 2-core machine; 1 "
         "when other busy processes share the cores", bounds=(1, 256))
+    evidence_gate: bool = _schema_param(
+        "gate.enabled", "motion-evidence gate: a predicted-moving cluster with too little motion "
+        "residual (shape alone) is labelled static")
+    gate_min_share: float = _schema_param(
+        "gate.min_share", "share of a moving cluster's BEV cells that must lie near a motion "
+        "residual for the cluster to stay moving", bounds=(0.0, 1.0))
     queue_depth: int = _param(
         1, "scans waiting for the worker; when full the oldest is dropped (newest wins)",
         bounds=(1, 100))

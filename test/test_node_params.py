@@ -30,7 +30,7 @@ pytestmark = pytest.mark.ros
 
 # Config fields a running node must be able to set: all of model.*, plus these.
 RUNTIME_FIELDS = {f"model.{k}" for k in ModelConfig.model_fields} | {
-    "motion.mode", "motion.max_gap_s", "sensor.name"}
+    "motion.mode", "motion.max_gap_s", "sensor.name", "gate.enabled", "gate.min_share"}
 
 
 def _mapped() -> dict[str, str]:

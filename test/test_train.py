@@ -232,6 +232,28 @@ def test_blank_motion_zeroes_the_channels_and_trains_moving_points_as_static():
     assert not blank.motion.any() and not (blank.target == 1).any()
 
 
+
+def test_blank_sector_blanks_one_azimuth_sector_only():
+    m = 3600
+    phi = np.linspace(-np.pi, np.pi, m, endpoint=False)
+    points = np.column_stack([10 * np.cos(phi), 10 * np.sin(phi), np.zeros(m),
+                              np.full(m, 0.5)]).astype(np.float32)
+    labels = np.full(m, 252, dtype=np.uint32)   # every point moving
+    frame = FrameRef("00", "000000", data=FrameData(points, labels, np.ones((m, 8), np.float32)))
+    runtime = load_train_config_default().runtime_config()
+    aug = AugmentConfig(enabled=True, rotate=False, flip_x=False, flip_y=False,
+                        translate_std_m=(0, 0, 0), blank_sector=1.0, blank_sector_deg=(90, 90))
+    sample = MosDataset([frame], runtime, aug)[0]
+    blanked = ~sample.motion.any(axis=1)
+    assert blanked.mean() == pytest.approx(0.25, abs=0.01)        # 90 of 360 degrees
+    kept_phi = np.arctan2(points[sample.keep, 1], points[sample.keep, 0])
+    gaps = np.diff(np.sort(kept_phi[blanked]))
+    assert np.sort(gaps)[-2] < 0.01                  # one contiguous sector (maybe wrapped)
+    assert (sample.target == 1).any() and (sample.target == 0).any()
+    with pytest.raises(ValueError, match="blank_sector_deg"):
+        AugmentConfig(blank_sector_deg=(10, 400))
+
+
 # ---------------------------------------------------------------- data and cache
 
 
@@ -376,6 +398,34 @@ def test_stop_after_s_ends_the_run_early_and_still_exports(street_seq, tmp_path)
     summary = train(cfg_path, progress=False)
     assert summary.epochs == 1 and summary.iterations == 1
     assert summary.model_path.is_file() and summary.best_val_iou is not None
+
+
+def test_init_from_starts_a_new_run_from_a_checkpoints_weights(street_seq, tmp_path):
+    first_cfg = tmp_path / "first.yaml"
+    first_cfg.write_text(yaml.safe_dump(tiny_config([street_seq], [street_seq])))
+    first = train(first_cfg, progress=False)
+    cfg = tiny_config([street_seq], [street_seq], stop_after_s=1e-6,
+                      init_from=str(first.last_checkpoint))
+    cfg["output_dir"] = str(tmp_path / "second")
+    second_cfg = tmp_path / "second.yaml"
+    second_cfg.write_text(yaml.safe_dump(cfg))
+    scratch = tiny_config([street_seq], [street_seq], stop_after_s=1e-6)
+    scratch["output_dir"] = str(tmp_path / "scratch")
+    scratch_cfg = tmp_path / "scratch.yaml"
+    scratch_cfg.write_text(yaml.safe_dump(scratch))
+    # one step from the first run's weights starts where it ended, not from a fresh init
+    second, fresh = train(second_cfg, progress=False), train(scratch_cfg, progress=False)
+    loss = {name: [float(r["loss"]) for r in _read_metrics(s.metrics_csv) if r["kind"] == "train"]
+            for name, s in (("second", second), ("fresh", fresh))}
+    assert second.iterations == 1 and len(loss["second"]) == 1
+    assert loss["second"][0] < loss["fresh"][0]
+    wrong = tiny_config([street_seq], [], init_from=str(first.last_checkpoint))
+    wrong["arch"] = {**TINY_ARCH, "overrides": {**TINY_ARCH["overrides"], "width": 6}}
+    wrong["output_dir"] = str(tmp_path / "third")
+    wrong_cfg = tmp_path / "wrong.yaml"
+    wrong_cfg.write_text(yaml.safe_dump(wrong))
+    with pytest.raises(ConfigError, match="different arch"):
+        train(wrong_cfg, progress=False)
 
 
 def test_resume_without_a_checkpoint_fails(street_seq, tmp_path):

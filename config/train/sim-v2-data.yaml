@@ -16,6 +16,12 @@ splits:
     frames: 50
     families: {cruise: 0.4, stop_and_go: 0.35, highway: 0.25}
     sensors: {hdl64: 0.4, vlp16: 0.15, vlp32: 0.2, os1-128: 0.25}
+  train2:            # round 2b: more training scenes (new seeds), and the livox-avia pattern
+    seed: 1100
+    sequences: 40
+    frames: 50
+    families: {cruise: 0.4, stop_and_go: 0.35, highway: 0.25}
+    sensors: {hdl64: 0.3, vlp16: 0.15, vlp32: 0.2, os1-128: 0.25, livox-avia: 0.1}
   val:
     seed: 2000
     sequences: 3

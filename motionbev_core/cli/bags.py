@@ -137,6 +137,7 @@ def _print_bag_summary(s: BagSummary) -> None:
         ("messages copied", str(s.messages_copied)),
         ("window resets", str(s.segmenter_resets)),
         ("NaN/Inf intensities", str(s.bad_intensity)),
+        ("gated: moving without motion evidence", str(s.gate_rejected)),
         ("wall time", f"{s.wall_s:.1f} s"),
     ]
     for key, value in rows:

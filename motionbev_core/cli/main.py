@@ -134,6 +134,9 @@ def _segment_kitti(seq_dir: Path, out: Path, build: Callable[[], Segmenter], tit
     console.print(f"predictions: {out}/sequences/{seq.name}/predictions")
     if seg.bad_intensity:
         warn(f"{seg.bad_intensity} points had a NaN or Inf intensity (fed to the network as 0)")
+    if seg.gate_rejected:
+        console.print(f"motion-evidence gate: {seg.gate_rejected} points predicted moving "
+                      "without motion evidence were labelled static")
     if seg.resets:
         warn(f"the motion window restarted {seg.resets} times (a stamp went back or jumped by "
              f"more than {seg.cfg.motion.max_gap_s} s)")

@@ -4,7 +4,6 @@ when writing succeeded, so a failure leaves nothing behind."""
 from __future__ import annotations
 
 import shutil
-import tempfile
 from collections.abc import Collection, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -20,7 +19,7 @@ from rosbags.rosbag2 import Writer, WriterError
 from motionbev_core.errors import BagError
 from motionbev_core.io.bag_messages import STORAGES, TopicSpec
 from motionbev_core.io.bag_reader import BagReader
-from motionbev_core.io.paths import check_writable
+from motionbev_core.io.paths import check_writable, hidden_temp_path
 
 _WRITE_ERRORS = (WriterError, apsw.Error, OSError)
 # What a rosbag2 folder we wrote holds, besides metadata.yaml (sqlite3 side files included).
@@ -81,11 +80,9 @@ class BagWriter:
     def __enter__(self) -> BagWriter:
         check_output_path(self.out, self.overwrite)
         try:
-            self._tmp = Path(tempfile.mkdtemp(prefix=f".{self.out.name}.tmp-",
-                                              dir=self.out.parent))
-        except OSError as exc:
-            raise BagError(f"{self.out}: cannot create the bag: {exc}") from exc
-        try:
+            # named before it exists, so that a Ctrl-C at any point from here on removes it
+            self._tmp = hidden_temp_path(self.out.parent, self.out.name)
+            self._tmp.mkdir()
             self._writer = Writer(self._tmp / self.out.name, version=9,
                                   storage_plugin=STORAGES[self.storage])
             for key, value in self.custom_data.items():

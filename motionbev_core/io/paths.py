@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import secrets
 import tempfile
 from pathlib import Path
 
@@ -23,3 +24,10 @@ def check_writable(folder: Path | str) -> Path:
     except OSError as exc:
         raise OutputError(f"cannot write to {folder}: {exc.strerror or exc}") from None
     return folder
+
+
+def hidden_temp_path(folder: Path, name: str) -> Path:
+    """A fresh hidden name ``folder/.NAME.tmp-XXXXXXXXXXXX``, not yet created: a writer names
+    its temporary folder before creating it, so that clean-up after a Ctrl-C arriving at any
+    moment (even inside the mkdir call) knows what to remove."""
+    return folder / f".{name}.tmp-{secrets.token_hex(6)}"

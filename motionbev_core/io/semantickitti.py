@@ -16,7 +16,6 @@ Poses are returned in the LiDAR frame relative to the first scan,
 from __future__ import annotations
 
 import shutil
-import tempfile
 import warnings
 from collections.abc import Iterable, Iterator, Sequence
 from contextlib import contextmanager
@@ -26,7 +25,7 @@ from pathlib import Path
 import numpy as np
 
 from motionbev_core.errors import DatasetError, OutputError, PoseError
-from motionbev_core.io.paths import check_writable
+from motionbev_core.io.paths import check_writable, hidden_temp_path
 from motionbev_core.scan import LABEL_MOVING, LABEL_STATIC, LABEL_UNKNOWN, Scan, check_pose
 
 UNLABELED = 0
@@ -351,9 +350,10 @@ def prediction_folder(pred_root: Path | str, seq_name: str,
     existing = next(p for p in (final.parent, *final.parent.parents) if p.exists())
     check_writable(existing)
     final.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=".predictions.tmp-", dir=final.parent))
+    tmp = hidden_temp_path(final.parent, "predictions")
     done = False
     try:
+        tmp.mkdir()
         yield tmp
         written = predictions_dir(tmp, seq_name)
         written.mkdir(parents=True, exist_ok=True)
@@ -404,6 +404,11 @@ def read_predictions(pred_root: Path | str, seq_name: str, frame: int | str) -> 
     if not path.is_file():
         raise DatasetError(f"missing prediction file {path}")
     return read_prediction_file(path)
+
+
+def write_poses_file(path: Path, cam_poses: np.ndarray) -> None:
+    """Write a KITTI ``poses.txt`` (camera-frame poses [K, 4, 4], full float64 precision)."""
+    _write_matrices(path, cam_poses)
 
 
 def _write_matrices(path: Path, mats: np.ndarray, keys: Sequence[str] | None = None) -> None:

@@ -89,6 +89,7 @@ class BagSummary:
     messages_copied: int = 0
     segmenter_resets: int = 0
     bad_intensity: int = 0   # points with a NaN / Inf intensity (fed to the network as 0)
+    gate_rejected: int = 0   # points the motion-evidence gate turned from moving to static
     replaced_topics: tuple[str, ...] = ()  # input topics named like our outputs: not copied
     wall_s: float = 0.0
     stage_ms: dict[str, list[float]] = field(default_factory=dict)
@@ -307,6 +308,7 @@ class BagSegmentJob:
                 _Run(self, reader, writer, segmenter, poses, summary, progress).all()
             summary.segmenter_resets = segmenter.resets
             summary.bad_intensity = segmenter.bad_intensity
+            summary.gate_rejected = segmenter.gate_rejected
         summary.wall_s = time.perf_counter() - start
         return summary
 

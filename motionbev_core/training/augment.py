@@ -1,4 +1,5 @@
-"""Scan augmentation: rotation about z, flips, translation, scale (xyz), and intensity gain.
+"""Scan augmentation: rotation about z, flips, translation, scale (xyz), intensity gain, and
+blanked motion evidence (the whole scan or one azimuth sector).
 
 Rows are never reordered or dropped, so a point's label and motion channels (computed on the
 original sequence) stay in its row. The grid projection runs after this.
@@ -58,3 +59,20 @@ def sample_intensity(cfg: AugmentConfig, rng: np.random.Generator) -> float | No
         return None
     lo, hi = np.log(cfg.intensity_gain)
     return float(np.exp(rng.uniform(lo, hi)))
+
+
+def sample_blank_mask(cfg: AugmentConfig, xyz: np.ndarray, rng: np.random.Generator
+                      ) -> np.ndarray | None:
+    """The rows whose motion evidence is blanked (bool [M]), or None for none: all of them
+    with probability ``blank_motion``, else those in one random azimuth sector with
+    probability ``blank_sector``."""
+    if not cfg.enabled:
+        return None
+    if rng.random() < cfg.blank_motion:
+        return np.ones(len(xyz), dtype=bool)
+    if rng.random() >= cfg.blank_sector:
+        return None
+    start = rng.uniform(-np.pi, np.pi)
+    width = np.deg2rad(rng.uniform(*cfg.blank_sector_deg))
+    phi = np.arctan2(xyz[:, 1], xyz[:, 0])
+    return np.mod(phi - start, 2 * np.pi) < width

@@ -77,6 +77,11 @@ class AugmentConfig(_Strict):
     # With this probability a scan's motion channels are zeroed and its moving points trained as
     # static: without motion evidence nothing is moving (against guesses from shape alone).
     blank_motion: float = Field(0.0, ge=0, le=1)
+    # The same within one azimuth sector (width drawn from blank_sector_deg): with this
+    # probability the motion of the points in it is zeroed and its moving points trained as
+    # static, so that "moving" needs local motion evidence, whatever the shape elsewhere.
+    blank_sector: float = Field(0.0, ge=0, le=1)
+    blank_sector_deg: tuple[float, float] = (30.0, 180.0)
 
     @model_validator(mode="after")
     def _check(self) -> AugmentConfig:
@@ -87,6 +92,8 @@ class AugmentConfig(_Strict):
             raise ValueError("augment.intensity_gain must be (low, high) with 0 < low <= high")
         if self.scale_range is not None and not 0 < self.scale_range[0] <= self.scale_range[1]:
             raise ValueError("augment.scale_range must be (low, high) with 0 < low <= high")
+        if not 0 < self.blank_sector_deg[0] <= self.blank_sector_deg[1] <= 360:
+            raise ValueError("augment.blank_sector_deg must be (low, high) in (0, 360]")
         return self
 
 
@@ -115,6 +122,9 @@ class TrainConfig(_Strict):
     # Stop once the run's training time passes this (s): the epoch under way ends early, is
     # validated and checkpointed, and the best weights are exported as usual.
     stop_after_s: float | None = Field(None, gt=0)
+    # Start from the weights of this checkpoint (a last.pt / best.pt of the same architecture
+    # and runtime) instead of a random initialisation; the optimiser and schedule start afresh.
+    init_from: Path | None = None
     output_dir: Path = Path("out/train")
     export_name: str = "model.pt"
 
@@ -163,7 +173,8 @@ def train_config_from_dict(data: dict[str, Any], base_dir: Path) -> TrainConfig:
                 for e in exc.errors()]
         raise ConfigError("invalid training config: " + "; ".join(msgs)) from None
     base_dir = base_dir.resolve()
-    cfg = cfg.model_copy(update={"data": cfg.data.resolve(base_dir),
+    init = (base_dir / cfg.init_from).resolve() if cfg.init_from is not None else None
+    cfg = cfg.model_copy(update={"data": cfg.data.resolve(base_dir), "init_from": init,
                                  "output_dir": (base_dir / cfg.output_dir).resolve()})
     cfg.arch_config()  # fail early on a bad runtime / arch combination
     return cfg

@@ -28,7 +28,7 @@ from motionbev_core.errors import DatasetError
 from motionbev_core.grid import PolarGrid
 from motionbev_core.io.semantickitti import MOS_MOVING, MOS_STATIC, KittiSequence, mos_classes
 from motionbev_core.motion import MotionWindow, is_time_jump
-from motionbev_core.training.augment import sample_augment, sample_intensity
+from motionbev_core.training.augment import sample_augment, sample_blank_mask, sample_intensity
 from motionbev_core.training.config import AugmentConfig
 from motionbev_core.training.targets import NUM_CLASSES, voxel_targets
 
@@ -253,20 +253,20 @@ class MosDataset(torch.utils.data.Dataset):
     def __getitem__(self, i: int) -> Sample:
         data = self.frames[i].load()
         xyz, value, motion = data.points[:, :3], data.points[:, 3], data.motion
-        blank = False
+        blank = None
         if self.augment is not None:
             rng = np.random.default_rng([self.seed, self.epoch, i])
+            blank = sample_blank_mask(self.augment, xyz, rng)
             xyz = sample_augment(self.augment, rng).apply(xyz)
             gain = sample_intensity(self.augment, rng)
             if gain is not None:
                 value = np.clip(value * np.float32(gain), 0.0, 1.0)
-            blank = self.augment.enabled and rng.random() < self.augment.blank_motion
         proj = self.grid.project(xyz, value)
         keep = proj.in_grid
         mos = mos_classes(data.labels[keep])
-        if blank:
-            motion = np.zeros_like(motion)
-            mos = np.where(mos == MOS_MOVING, MOS_STATIC, mos).astype(mos.dtype)
+        if blank is not None:
+            motion = np.where(blank[:, None], np.float32(0), motion)
+            mos = np.where(blank[keep] & (mos == MOS_MOVING), MOS_STATIC, mos).astype(mos.dtype)
         targets = voxel_targets(proj.voxel_key[keep], mos)
         return Sample(proj.features[keep], motion[keep], proj.index[keep],
                       targets.representative, targets.target, keep, data.labels, xyz)

@@ -198,6 +198,10 @@ class _Run:
                 opt.load_state_dict(ckpt["optimizer"])
                 state = ckpt["state"]
                 self._say(f"resuming after epoch {state.epoch} (iteration {state.iteration})")
+            elif cfg.init_from is not None:
+                net.load_state_dict(load_checkpoint(cfg.init_from,
+                                                    {"arch": self.compat["arch"]})["model"])
+                self._say(f"starting from the weights of {cfg.init_from}")
             model = self._wrap(net)
             class_w = None if cfg.loss.class_weights == "none" else torch.from_numpy(weights)
             loss_fn = MosLoss(class_w, cfg.loss.ce_weight, cfg.loss.lovasz_weight).to(ctx.device)

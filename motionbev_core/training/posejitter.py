@@ -1,0 +1,92 @@
+"""Copies of labelled sequences whose poses carry the error of a real odometry.
+
+The motion channels compare pose-aligned scans, so an odometry error shifts static structure
+between the scans of a window, and walls and parked cars show residual. KISS-ICP on simulated
+scans is more accurate than on real ones (a few cm over a window), so a model trained on it
+learns that such a residual means motion. Each copy links the scans and labels of its source
+and writes a perturbed ``poses.txt``: every frame-to-frame increment (in the LiDAR frame) gets
+its translation scaled by ``1 + s`` (``s`` per sequence, ~N(0, scale_std), plus per frame
+noise) and a small random rotation. The labels stay: static is static, whatever the poses say.
+
+Run: ``python -m motionbev_core.training.posejitter SRC_SPLIT OUT_SPLIT [--seed S]``; a split is
+a folder with ``sequences/NN``; sequence NN's noise is seeded by (S, NN), and existing copies
+are kept, so a rerun only adds the new sequences.
+"""
+
+from __future__ import annotations
+
+import argparse
+import shutil
+import zlib
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from motionbev_core.io.semantickitti import (
+    camera_poses,
+    read_calib_tr,
+    read_poses_file,
+    write_poses_file,
+)
+from motionbev_core.transforms import pose_from_xyzrpy
+
+LINKED = ("velodyne", "labels", "calib.txt", "times.txt", "poses_gt.txt")
+
+
+@dataclass(frozen=True)
+class PoseJitter:
+    """Odometry error model: translation scale error and per-frame rotation noise."""
+
+    scale_std: float = 0.04        # per-sequence scale error of the translation increments
+    frame_scale_std: float = 0.01  # and per frame on top
+    rot_std_deg: float = 0.1       # per-frame rotation noise, each axis
+    shift_std_m: float = 0.01      # per-frame translation noise, each axis
+
+    def apply(self, poses: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+        """Perturbed copies of LiDAR poses [K, 4, 4] (the first one unchanged)."""
+        out = [poses[0]]
+        scale = rng.normal(0.0, self.scale_std)
+        for prev, cur in zip(poses[:-1], poses[1:], strict=True):
+            step = np.linalg.inv(prev) @ cur
+            step[:3, 3] *= 1.0 + scale + rng.normal(0.0, self.frame_scale_std)
+            noise = pose_from_xyzrpy(*rng.normal(0.0, self.shift_std_m, 3),
+                                     *np.deg2rad(rng.normal(0.0, self.rot_std_deg, 3)))
+            out.append(out[-1] @ step @ noise)
+        return np.array(out)
+
+
+def jitter_sequence(src: Path, dst: Path, jitter: PoseJitter, seed: int | list[int]) -> None:
+    """``dst``: ``src``'s scans and labels (linked) with perturbed poses (written via a temporary
+    folder, so an interrupted run leaves no half-made copy)."""
+    tmp = dst.with_name(f".{dst.name}.tmp")
+    shutil.rmtree(tmp, ignore_errors=True)
+    tmp.mkdir(parents=True)
+    for name in LINKED:
+        if (src / name).exists():
+            (tmp / name).symlink_to((src / name).resolve())
+    tr = read_calib_tr(src / "calib.txt")
+    cam = read_poses_file(src / "poses.txt")
+    lidar = np.linalg.inv(tr) @ cam @ tr
+    perturbed = jitter.apply(lidar, np.random.default_rng(seed))
+    write_poses_file(tmp / "poses.txt", camera_poses(perturbed, tr))
+    tmp.rename(dst)
+
+
+def main(argv: list[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("src", type=Path, help="split folder with sequences/NN")
+    parser.add_argument("out", type=Path, help="split folder for the copies")
+    parser.add_argument("--seed", type=int, default=0)
+    args = parser.parse_args(argv)
+    (args.out / "sequences").mkdir(parents=True, exist_ok=True)
+    seqs = sorted(p for p in (args.src / "sequences").iterdir() if not p.name.startswith("."))
+    for seq in seqs:
+        dst = args.out / "sequences" / seq.name
+        if not dst.exists():
+            jitter_sequence(seq, dst, PoseJitter(), [args.seed, zlib.crc32(seq.name.encode())])
+            print(f"{dst}", flush=True)
+
+
+if __name__ == "__main__":
+    main()
