@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -15,6 +16,7 @@ from motionbev_core.cli.main import app
 from motionbev_core.errors import BagError
 from motionbev_core.io.bag_reader import BagReader
 from motionbev_core.io.bag_writer import BagWriter, check_output_path, looks_like_rosbag2
+from motionbev_core.io.semantickitti import prediction_folder
 
 
 def _earlier_bag(path, files=("metadata.yaml", "bag_0.mcap")):
@@ -112,3 +114,25 @@ def test_sigkilled_recording_is_recoverable(tmp_path):
     with BagReader(saved) as reader:
         stamps = [m.timestamp for m in reader.messages()]
     assert len(stamps) >= 20 and stamps == list(range(1000, 1000 + len(stamps)))
+
+
+@pytest.mark.parametrize("writer", ["bag", "predictions"])
+def test_ctrl_c_inside_the_temporary_folders_mkdir_leaves_nothing(tmp_path, monkeypatch, writer):
+    """A Ctrl-C landing just after the hidden folder was created (still inside mkdir) must not
+    leave it behind: the writer knows its name before it exists."""
+    real_mkdir = os.mkdir
+
+    def mkdir_then_interrupt(path, *args, **kwargs):
+        real_mkdir(path, *args, **kwargs)
+        if ".tmp-" in os.fspath(path):
+            raise KeyboardInterrupt
+
+    monkeypatch.setattr(os, "mkdir", mkdir_then_interrupt)
+    with pytest.raises(KeyboardInterrupt):
+        if writer == "bag":
+            with BagWriter(tmp_path / "out"):
+                pass
+        else:
+            with prediction_folder(tmp_path / "pred", "00"):
+                pass
+    assert [p for p in tmp_path.rglob("*") if ".tmp-" in p.name] == []

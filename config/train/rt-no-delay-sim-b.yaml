@@ -9,14 +9,14 @@ data:
   train: [SEQS]
   val: [val/sequences/00, val/sequences/01]
   cache_dir: ../../out/cache2
-  frames_per_epoch: 150
+  frames_per_epoch: 300
 runtime:
   preset: hdl64
   motion: {mode: no_delay}
 arch:
   preset: motionbev-rt
 init_from: ../../out/train2/rt-no-delay/best.pt
-optim: {lr: 0.01, momentum: 0.9, weight_decay: 1.0e-4, warmup_iterations: 30, gamma: 0.96}
+optim: {lr: 0.006, momentum: 0.9, weight_decay: 1.0e-4, warmup_iterations: 30, gamma: 0.97}
 augment: {rotate: true, flip_x: true, flip_y: true, translate_std_m: [0.2, 0.2, 0.1],
           intensity_gain: [0.1, 2.0], intensity_zero: 0.1, blank_motion: 0.1,
           blank_sector: 0.4, blank_sector_deg: [30.0, 180.0]}
