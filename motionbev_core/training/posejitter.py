@@ -59,18 +59,20 @@ class PoseJitter:
 def jitter_sequence(src: Path, dst: Path, jitter: PoseJitter, seed: int | list[int]) -> None:
     """``dst``: ``src``'s scans and labels (linked) with perturbed poses (written via a temporary
     folder, so an interrupted run leaves no half-made copy)."""
+    tr = read_calib_tr(src / "calib.txt")
+    lidar = np.linalg.inv(tr) @ read_poses_file(src / "poses.txt") @ tr
+    perturbed = jitter.apply(lidar, np.random.default_rng(seed))
     tmp = dst.with_name(f".{dst.name}.tmp")
     shutil.rmtree(tmp, ignore_errors=True)
-    tmp.mkdir(parents=True)
-    for name in LINKED:
-        if (src / name).exists():
-            (tmp / name).symlink_to((src / name).resolve())
-    tr = read_calib_tr(src / "calib.txt")
-    cam = read_poses_file(src / "poses.txt")
-    lidar = np.linalg.inv(tr) @ cam @ tr
-    perturbed = jitter.apply(lidar, np.random.default_rng(seed))
-    write_poses_file(tmp / "poses.txt", camera_poses(perturbed, tr))
-    tmp.rename(dst)
+    try:
+        tmp.mkdir(parents=True)
+        for name in LINKED:
+            if (src / name).exists():
+                (tmp / name).symlink_to((src / name).resolve())
+        write_poses_file(tmp / "poses.txt", camera_poses(perturbed, tr))
+        tmp.rename(dst)
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
 
 
 def main(argv: list[str] | None = None) -> None:

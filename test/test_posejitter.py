@@ -1,0 +1,57 @@
+"""Pose-jittered copies of labelled sequences: same scans and labels, perturbed poses."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from helpers.scenes import street
+from test_baseline import write_street_sequence
+
+from motionbev_core.io.semantickitti import KittiSequence
+from motionbev_core.training.posejitter import PoseJitter, jitter_sequence, main
+from motionbev_core.transforms import pose_from_xyzrpy
+
+
+def _track(n: int) -> np.ndarray:
+    return np.array([pose_from_xyzrpy(1.0 * k, 0.1 * k, 0.0, 0.0, 0.0, 0.02 * k)
+                     for k in range(n)])
+
+
+def _steps(poses: np.ndarray) -> np.ndarray:
+    return np.array([np.linalg.inv(a) @ b for a, b in zip(poses[:-1], poses[1:], strict=True)])
+
+
+def test_no_noise_keeps_the_poses_and_a_scale_error_scales_every_step():
+    poses = _track(6)
+    rng = np.random.default_rng(0)
+    still = PoseJitter(0.0, 0.0, 0.0, 0.0).apply(poses, rng)
+    np.testing.assert_allclose(still, poses, atol=1e-12)
+    scaled = PoseJitter(0.1, 0.0, 0.0, 0.0).apply(poses, rng)
+    np.testing.assert_allclose(_steps(scaled)[:, :3, :3], _steps(poses)[:, :3, :3], atol=1e-9)
+    ratio = _steps(scaled)[:, :3, 3] / _steps(poses)[:, :3, 3]
+    np.testing.assert_allclose(ratio, ratio[0, 0], rtol=1e-9)   # one scale error for all steps
+    assert abs(ratio[0, 0] - 1) > 1e-4
+    noisy = PoseJitter().apply(poses, np.random.default_rng(1))
+    err = np.linalg.norm(_steps(noisy)[:, :3, 3] - _steps(poses)[:, :3, 3], axis=1)
+    assert (err > 0).all() and (err < 0.3).all()          # a few cm per 1 m step
+    np.testing.assert_array_equal(noisy[0], poses[0])
+
+
+def test_a_copy_links_scans_and_labels_and_only_the_poses_differ(tmp_path, capsys):
+    src = write_street_sequence(tmp_path / "src" / "sequences" / "00", street(frames=5))
+    jitter_sequence(src, tmp_path / "copy", PoseJitter(), seed=3)
+    a, b = KittiSequence(src), KittiSequence(tmp_path / "copy")
+    assert (tmp_path / "copy" / "velodyne").is_symlink()
+    for fa, fb in zip(a, b, strict=True):
+        np.testing.assert_array_equal(fa.points, fb.points)
+        np.testing.assert_array_equal(fa.labels, fb.labels)
+    assert not np.allclose(a.poses[1:], b.poses[1:])
+    np.testing.assert_allclose(a.poses[0], b.poses[0], atol=1e-9)
+    main([str(tmp_path / "src"), str(tmp_path / "out"), "--seed", "2"])
+    first = (tmp_path / "out" / "sequences" / "00" / "poses.txt").read_text()
+    main([str(tmp_path / "src"), str(tmp_path / "out"), "--seed", "2"])   # kept, not redone
+    assert (tmp_path / "out" / "sequences" / "00" / "poses.txt").read_text() == first
+    assert capsys.readouterr().out.count("00") == 1
+    with pytest.raises(FileNotFoundError):
+        jitter_sequence(tmp_path / "missing", tmp_path / "x", PoseJitter(), seed=0)
+    assert not list(tmp_path.glob(".x*")) and not (tmp_path / "x").exists()
