@@ -28,7 +28,7 @@ def test_no_noise_keeps_the_poses_and_a_scale_error_scales_every_step():
     np.testing.assert_allclose(still, poses, atol=1e-12)
     scaled = PoseJitter(0.1, 0.0, 0.0, 0.0).apply(poses, rng)
     np.testing.assert_allclose(_steps(scaled)[:, :3, :3], _steps(poses)[:, :3, :3], atol=1e-9)
-    ratio = _steps(scaled)[:, :3, 3] / _steps(poses)[:, :3, 3]
+    ratio = _steps(scaled)[:, :2, 3] / _steps(poses)[:, :2, 3]   # (the track has no z step)
     np.testing.assert_allclose(ratio, ratio[0, 0], rtol=1e-9)   # one scale error for all steps
     assert abs(ratio[0, 0] - 1) > 1e-4
     noisy = PoseJitter().apply(poses, np.random.default_rng(1))
