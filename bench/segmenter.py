@@ -2,12 +2,13 @@
 
     PYTHONPATH=. python bench/segmenter.py [--threads 2] [--frames 30] [--archs A B] [--authors]
 
-For each architecture: a model file (the bundled one for motionbev-lite when present, else
-random weights: timing does not depend on the weights) runs in a Segmenter over a simulated
-street (delayed mode, 8 motion channels). Stages come from Result.timings_ms (features =
-MotionWindow, preprocess = PolarGrid projection, network = the TorchScript forward); the network
-is then split into PointNet (+ column max, compression, scatter), U-Net and head with the eager
-module on the same scan. Also prints parameters and FLOPs (torch.utils.flop_counter).
+For each architecture: a model file (the bundled delayed one for motionbev-lite and
+motionbev-rt, else random weights: timing does not depend on the weights) runs in a Segmenter
+over a simulated street (delayed mode, 8 motion channels). Stages come from Result.timings_ms
+(features = MotionWindow, preprocess = PolarGrid projection, network = the TorchScript forward,
+gate = the motion-evidence gate); the network is then split into PointNet (+ column max,
+compression, scatter), U-Net and head with the eager module on the same scan. Also prints
+parameters and FLOPs (torch.utils.flop_counter).
 
 ``--authors``: for the reference architecture (``motionbev``), after each scan's push the same
 scan also runs through a stand-in for the authors' network forward: the eager module (BatchNorm
@@ -33,13 +34,17 @@ from motionbev_core.model.arch import get_preset
 from motionbev_core.model.modelfile import config_for_arch, export_model
 from motionbev_core.model.network import MotionBEVNet, occupied_columns, scatter_image
 from motionbev_core.scan import Scan
-from motionbev_core.segmenter import BUNDLED_MODELS, WEIGHTS_DIR, Segmenter
+from motionbev_core.segmenter import WEIGHTS_DIR, Segmenter
 from motionbev_core.sim.sequence import simulate_sequence
+
+# the bundled delayed-mode file of each architecture (random weights for the others)
+BUNDLED_BY_ARCH = {"motionbev-lite": "motionbev-lite-delayed.pt",
+                   "motionbev-rt": "motionbev-rt-delayed.pt"}
 
 
 def model_file(arch_name: str, folder: Path) -> tuple[Path, str]:
-    bundled = WEIGHTS_DIR / BUNDLED_MODELS["delayed"]
-    if arch_name == "motionbev-lite" and bundled.is_file():
+    bundled = WEIGHTS_DIR / BUNDLED_BY_ARCH.get(arch_name, "-")
+    if bundled.is_file():
         return bundled, "bundled"
     arch = get_preset(arch_name)
     cfg = config_for_arch(arch, load_preset("hdl64"))
@@ -168,15 +173,16 @@ def main() -> None:
             row.update({k: float(np.median([s[k] for s in split])) for k in split[0]})
             row["push_wall_p90"] = float(np.percentile(wall, 90))
             rows.append((arch_name, source, params, counter.get_total_flops(), row))
-    cols = ["features", "preprocess", "pointnet", "unet", "head", "network", "total"]
+    cols = ["features", "preprocess", "pointnet", "unet", "head", "network", "gate", "total"]
     print("| model | weights | params | GFLOP | " + " | ".join(cols) + " | total p90 |")
     print("|---" * (len(cols) + 5) + "|")
     for name, source, params, flops, row in rows:
         vals = " | ".join(f"{row[c]:.1f}" for c in cols)
         print(f"| {name} | {source} | {params:,} | {flops / 1e9:.1f} | {vals} | "
               f"{row['push_wall_p90']:.1f} |")
-    print("\nms per frame, medians. features/preprocess/network/total: Segmenter stages of the "
-          "TorchScript model; pointnet/unet/head: eager split of the network on one scan.")
+    print("\nms per frame, medians. features/preprocess/network/gate/total: Segmenter stages of "
+          "the TorchScript model and the motion-evidence gate; pointnet/unet/head: eager split "
+          "of the network on one scan.")
 
 
 if __name__ == "__main__":
