@@ -153,12 +153,15 @@ class GateConfig(_Strict):
     min_share: float = 0.2   # of a moving cluster's BEV columns near a motion residual
     min_cells: int = 1       # and at least this many of them
     dilate: int = 1          # columns: how near a residual counts as near
+    min_channels: int = 1    # a residual: a point with this many non-zero channels (capped at
+    #                          the mode's channel count)
 
     @model_validator(mode="after")
     def _check(self) -> GateConfig:
         _require(0 <= self.min_share <= 1, "gate.min_share", "must be in [0, 1]")
         _require(self.min_cells >= 0, "gate.min_cells", "must be >= 0")
         _require(self.dilate >= 0, "gate.dilate", "must be >= 0")
+        _require(self.min_channels >= 1, "gate.min_channels", "must be >= 1")
         return self
 
 

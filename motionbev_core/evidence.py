@@ -5,8 +5,8 @@ static wall or a parked car "moving" from its shape alone. The gate checks the n
 moving labels per object: the predicted-moving BEV columns of the network grid are grouped
 into 8-connected clusters (the azimuth axis wrapping when the grid is circular), and a cluster
 keeps its label only if at least ``min_share`` of its columns (and ``min_cells`` of them) lie
-within ``dilate`` columns of a column with a motion residual (a non-zero channel at any of its
-points). A passing bus keeps the columns of its body, whose own heights do not change, as long
+within ``dilate`` columns of a column with a motion residual (a point with at least
+``min_channels`` non-zero channels). A passing bus keeps the columns of its body, whose own heights do not change, as long
 as its front and back show residual. Points of rejected clusters get label 0 and a moving
 probability of at most 0.5 (the network's, capped).
 """
@@ -46,7 +46,8 @@ class EvidenceGate:
         if not self.cfg.enabled or not (label == 1).any():
             return GateResult(label, prob, 0, 0, 0)
         cells = self.rows * self.cols
-        moving_cell, evidence_cell = _cell_masks(cell_key, label, channels, cells)
+        need = min(self.cfg.min_channels, max(channels.shape[1], 1))
+        moving_cell, evidence_cell = _cell_masks(cell_key, label, channels, cells, need)
         comp, keep, n = _clusters(moving_cell.reshape(self.rows, self.cols),
                                   evidence_cell.reshape(self.rows, self.cols), self.circular,
                                   self.cfg.dilate, self.cfg.min_share, self.cfg.min_cells)
@@ -60,8 +61,8 @@ class EvidenceGate:
 
 @numba.njit(**JIT_OPTIONS)
 def _cell_masks(cell_key: np.ndarray, label: np.ndarray, channels: np.ndarray,
-                cells: int) -> tuple[np.ndarray, np.ndarray]:
-    """(cells holding a moving label, cells holding a point with a non-zero channel)."""
+                cells: int, need: int) -> tuple[np.ndarray, np.ndarray]:
+    """(cells holding a moving label, cells holding a point with ``need`` non-zero channels)."""
     moving = np.zeros(cells, dtype=np.bool_)
     evidence = np.zeros(cells, dtype=np.bool_)
     for i in range(len(cell_key)):
@@ -69,10 +70,10 @@ def _cell_masks(cell_key: np.ndarray, label: np.ndarray, channels: np.ndarray,
         if label[i] == 1:
             moving[k] = True
         if not evidence[k]:
+            count = 0
             for c in range(channels.shape[1]):
-                if channels[i, c] != 0:
-                    evidence[k] = True
-                    break
+                count += channels[i, c] != 0
+            evidence[k] = count >= need
     return moving, evidence
 
 
@@ -90,7 +91,7 @@ def _rejected(cell_key: np.ndarray, label: np.ndarray, comp: np.ndarray,
 def warm_up() -> None:
     """Compile (or load from numba's cache) the kernels, so the first scan does not wait."""
     keys, label = np.zeros(1, np.int64), np.ones(1, np.uint8)
-    moving, evidence = _cell_masks(keys, label, np.zeros((1, 1), np.float32), 4)
+    moving, evidence = _cell_masks(keys, label, np.zeros((1, 1), np.float32), 4, 1)
     comp, keep, _ = _clusters(moving.reshape(2, 2), evidence.reshape(2, 2), True, 1, 0.5, 1)
     _rejected(keys, label, comp.reshape(-1), keep)
 

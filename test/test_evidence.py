@@ -96,3 +96,16 @@ def test_segmenter_gates_shape_only_guesses_and_counts_them():
     off = cfg.with_overrides(gate={"enabled": False})
     ungated = Segmenter(off, predictor=_AllMoving(off))
     assert (ungated.push(Scan(xyz=xyz, stamp_ns=0, pose=pose))[0].label == 1).all()
+
+
+def test_min_channels_asks_for_residual_in_several_channels():
+    keys = cells([5], [5, 6])
+    label = np.ones(2, np.uint8)
+    prob = np.full(2, 0.9, np.float32)
+    one = np.array([[1, 0, 0], [0, 0, 0]], np.float32)      # one point, one channel
+    two = np.array([[1, 1, 0], [0, 0, 0]], np.float32)
+    g = EvidenceGate(GateConfig(min_channels=2, dilate=0), GRID)
+    assert not g.apply(keys, label, prob, one).label.any()
+    assert g.apply(keys, label, prob, two).label.all()
+    d0 = np.array([[1], [0]], np.float32)                   # no_delay: capped at 1 channel
+    assert g.apply(keys, label, prob, d0).label.all()
