@@ -7,8 +7,8 @@ into 8-connected clusters (the azimuth axis wrapping when the grid is circular),
 keeps its label only if at least ``min_share`` of its columns (and ``min_cells`` of them) lie
 within ``dilate`` columns of a column with a motion residual (a point with at least
 ``min_channels`` non-zero channels). A passing bus keeps the columns of its body, whose own
-heights do not change, as long as its front and back show residual. Points of rejected clusters get label 0 and a moving
-probability of at most 0.5 (the network's, capped).
+heights do not change, as long as its front and back show residual. Points of rejected
+clusters get label 0 and a moving probability of at most 0.5 (the network's, capped).
 """
 
 from __future__ import annotations
