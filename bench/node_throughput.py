@@ -28,6 +28,7 @@ import subprocess
 import sys
 import threading
 import time
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -51,6 +52,7 @@ from motionbev_core.sim.sequence import simulate_sequence  # noqa: E402
 from motionbev_core.stamps import split_stamp, stamp_to_ns  # noqa: E402
 from motionbev_core.transforms import quat_from_matrix  # noqa: E402
 from motionbev_ros.cloud_factory import rclpy_cloud  # noqa: E402
+from motionbev_ros.spin import spin_in_thread  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[1]
 NODE = "/motionbev"
@@ -165,16 +167,7 @@ class Bench:
         self.node.create_subscription(DiagnosticArray, "/diagnostics", self._on_diag, 10)
         self.executor = SingleThreadedExecutor(context=self.context)
         self.executor.add_node(self.node)
-        self._thread = threading.Thread(target=self._spin, daemon=True)
-        self._thread.start()
-
-    def _spin(self) -> None:
-        while self.context.ok():
-            try:
-                self.executor.spin_once(timeout_sec=0.05)
-            except Exception:
-                if self.context.ok():
-                    raise
+        self._thread = spin_in_thread(self.executor, self.context)
 
     def _on_labeled(self, msg: PointCloud2) -> None:
         now = time.time_ns()
@@ -200,10 +193,27 @@ class Bench:
             time.sleep(0.1)
         raise SystemExit(f"no DDS match with the node within {timeout} s")
 
+    def publish_frame(self, msg: PointCloud2, frame: Frame) -> int:
+        """Publish a cloud and its odometry, stamped now; returns the stamp (ns)."""
+        stamp = time.time_ns()
+        msg.header.stamp.sec, msg.header.stamp.nanosec = split_stamp(stamp)
+        self.cloud_pub.publish(msg)
+        self.odom_pub.publish(odometry(frame.pose, stamp))
+        return stamp
+
     def close(self) -> None:
         rclpy.try_shutdown(context=self.context)
         self._thread.join(5.0)
         self.executor.shutdown()
+
+
+def paced(items: list[int], rate: float, start_ns: int) -> Iterator[tuple[int, int]]:
+    """(k, item) of ``items``, each at ``start_ns + k / rate`` on the monotonic clock."""
+    period_ns = int(1e9 / rate)
+    for k, item in enumerate(items):
+        while (delay := start_ns + k * period_ns - time.monotonic_ns()) > 0:
+            time.sleep(delay / 1e9)
+        yield k, item
 
 
 def run_mode(mode: str, frames: list[Frame], msgs: list[PointCloud2], args: argparse.Namespace,
@@ -219,19 +229,11 @@ def run_mode(mode: str, frames: list[Frame], msgs: list[PointCloud2], args: argp
         time.sleep(args.settle)
         count = int(round(args.duration * args.rate))
         order = ping_pong(len(frames), count)
-        period_ns = int(1e9 / args.rate)
         cpu0, t_start = proc_cpu_s(node.pid), time.monotonic_ns()
         published: dict[int, int] = {}       # stamp -> publish index
         publish_ns: list[int] = []
-        for k, idx in enumerate(order):
-            target = t_start + k * period_ns
-            while (delay := target - time.monotonic_ns()) > 0:
-                time.sleep(delay / 1e9)
-            stamp = time.time_ns()
-            msg = msgs[idx]
-            msg.header.stamp.sec, msg.header.stamp.nanosec = split_stamp(stamp)
-            bench.cloud_pub.publish(msg)
-            bench.odom_pub.publish(odometry(frames[idx].pose, stamp))
+        for k, idx in paced(order, args.rate, t_start):
+            stamp = bench.publish_frame(msgs[idx], frames[idx])
             published[stamp] = k
             publish_ns.append(stamp)
         time.sleep(args.drain)

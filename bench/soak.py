@@ -33,7 +33,7 @@ from node_throughput import (  # noqa: E402  (the bench folder is not a package)
     Bench,
     free_domain_id,
     header,
-    odometry,
+    paced,
     parse_params,
     ping_pong,
     proc_rss_peak_mb,
@@ -42,7 +42,6 @@ from node_throughput import (  # noqa: E402  (the bench folder is not a package)
 )
 
 from motionbev_core.io.pointcloud2 import encode  # noqa: E402
-from motionbev_core.stamps import split_stamp  # noqa: E402
 from motionbev_ros.cloud_factory import rclpy_cloud  # noqa: E402
 
 
@@ -100,18 +99,11 @@ def soak(args: argparse.Namespace, params: dict[str, object]) -> dict[str, objec
         rss.append((0.0, proc_rss_mb(node.pid)))
         sampler = threading.Thread(target=sample_rss, daemon=True)
         sampler.start()
-        period_ns = int(1e9 / args.rate)
-        start_ns = time.monotonic_ns()
-        for k, idx in enumerate(ping_pong(len(frames), args.frames)):
-            while (delay := start_ns + k * period_ns - time.monotonic_ns()) > 0:
-                time.sleep(delay / 1e9)
+        order = ping_pong(len(frames), args.frames)
+        for k, idx in paced(order, args.rate, time.monotonic_ns()):
             if node.poll() is not None:
                 raise SystemExit(f"the node exited with {node.returncode} after {k} frames")
-            stamp = time.time_ns()
-            msg = msgs[idx]
-            msg.header.stamp.sec, msg.header.stamp.nanosec = split_stamp(stamp)
-            bench.cloud_pub.publish(msg)
-            bench.odom_pub.publish(odometry(frames[idx].pose, stamp))
+            stamp = bench.publish_frame(msgs[idx], frames[idx])
             published[stamp] = k
             if args.progress and (k + 1) % args.progress == 0:
                 print(f"  {k + 1} frames published, {len(bench.received)} labelled, RSS "

@@ -44,6 +44,7 @@ from rosgraph_msgs.msg import Clock
 from motionbev_core.errors import BagError, ConfigError, MotionBEVError
 from motionbev_core.io.bag_reader import BagReader, InputTopic
 from motionbev_core.stamps import split_stamp
+from motionbev_ros.spin import spin_in_thread
 
 DEFAULT_DEPTH = 10
 CLOCK_TOPIC = "/clock"
@@ -267,8 +268,7 @@ def ros_node(name: str, spin: bool = False) -> Iterator[Node]:
     thread = None
     if spin:
         executor.add_node(node)
-        thread = threading.Thread(target=_spin, args=(executor, context), daemon=True)
-        thread.start()
+        thread = spin_in_thread(executor, context)
     try:
         yield node
     finally:
@@ -277,15 +277,6 @@ def ros_node(name: str, spin: bool = False) -> Iterator[Node]:
             thread.join(5.0)
         executor.shutdown()
         node.destroy_node()
-
-
-def _spin(executor: SingleThreadedExecutor, context: Context) -> None:
-    while context.ok():
-        try:
-            executor.spin_once(timeout_sec=_POLL_S)
-        except Exception:  # the context shut down between ok() and spin_once()
-            if context.ok():
-                raise
 
 
 @contextmanager

@@ -43,6 +43,7 @@ from std_msgs.msg import Header  # noqa: E402
 
 from motionbev_core.stamps import stamp_to_ns  # noqa: E402
 from motionbev_core.transforms import quat_from_matrix  # noqa: E402
+from motionbev_ros.spin import spin_in_thread  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[2]
 SCAN_PERIOD_NS = 100_000_000
@@ -164,16 +165,7 @@ class Spinner:
     def start(self, *nodes: Node) -> None:
         for node in nodes:
             self.executor.add_node(node)
-        self._thread = threading.Thread(target=self._spin, daemon=True)
-        self._thread.start()
-
-    def _spin(self) -> None:
-        while self.context.ok():
-            try:
-                self.executor.spin_once(timeout_sec=0.05)
-            except Exception:  # context shut down between ok() and spin_once()
-                if self.context.ok():
-                    raise
+        self._thread = spin_in_thread(self.executor, self.context)
 
     def shutdown(self) -> None:
         rclpy.try_shutdown(context=self.context)
