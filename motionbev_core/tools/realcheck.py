@@ -25,10 +25,11 @@ from motionbev_core.evaluate import MosConfusion
 from motionbev_core.io.recordings import Recording
 from motionbev_core.io.semantickitti import MOS_MOVING, mos_classes, read_labels
 from motionbev_core.model.modelfile import load_model
-from motionbev_core.poses.source import KissIcpPoses
+from motionbev_core.poses.source import GroundTruthPoses, KissIcpPoses
 from motionbev_core.render import render_labels
 from motionbev_core.scan import LABEL_MOVING, Result, Scan
 from motionbev_core.segmenter import BUNDLED_MODELS, WEIGHTS_DIR, Segmenter
+from motionbev_core.stream import StreamRunner
 
 
 @dataclass(frozen=True)
@@ -132,18 +133,23 @@ def check(rec: Recording, poses: list[np.ndarray], candidate: Candidate,
           picture_frame: int | None = None, pose_source: str = "KISS-ICP") -> CheckResult:
     """Run ``candidate`` over the recording with ``poses`` (from ``pose_source``); score and draw
     one frame."""
-    seg = candidate.build()
+    if len(poses) != len(rec.scans):
+        raise DatasetError(f"{rec.name}: {len(poses)} poses for {len(rec.scans)} scans")
+    runner: StreamRunner[int] = StreamRunner(candidate.build(), GroundTruthPoses(),
+                                             lambda i: replace(rec.scans[i], pose=poses[i]))
     results: list[Result] = []
-    for scan, pose in zip(rec.scans, poses, strict=True):
-        results += seg.push(replace(scan, pose=pose))
-    results += seg.flush()
+    for i in range(len(rec.scans)):
+        results += runner.push(i).results
+    results += runner.flush()
     by_stamp = {r.scan.stamp_ns: r for r in results}
     motion = candidate.cfg.motion   # no_delay and causal start from the second scan
     res = CheckResult(rec.name, candidate.name, motion.mode, [], [],
                       motion.window if motion.mode == "delayed" else 2)
     frame = picture_frame if picture_frame is not None else _picture_frame(labels)
     for i, scan in enumerate(rec.scans):
-        result = by_stamp[scan.stamp_ns]
+        result = by_stamp.get(scan.stamp_ns)
+        if result is None:    # skipped by the stream runner (no valid point), and reported
+            continue
         res.moving.append(int((result.label == LABEL_MOVING).sum()))
         res.points.append(int(scan.finite.sum()))
         frame_labels = labels[i]
