@@ -9,10 +9,12 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import numba
 import numpy as np
 
 from motionbev_core.config import GridConfig
 from motionbev_core.errors import ScanError
+from motionbev_core.motion_kernels import JIT_OPTIONS
 
 FEATURE_NAMES = ("off_rho", "off_phi", "off_z", "rho", "phi", "z", "x", "y", "intensity")
 # Intensity range of the data the models are trained on (KITTI's and the simulator's scale).
@@ -109,30 +111,34 @@ class PolarGrid:
         m = len(xyz)
         features = np.empty((m, 9), dtype=np.float32)
         index = np.empty((m, 3), dtype=np.int64)
-        v64 = np.empty(m, dtype=np.float64)
-        centre = np.empty(m, dtype=np.float64)
-        # one contiguous 1-D pass per axis, in place (strided [M, 3] float64 temporaries cost
-        # 4x more); the float64 steps are the reference's: floor((clip(v) - lo) / width), then
-        # the offset v - ((i + 0.5) * width + lo)
-        for axis, value in enumerate((rho, phi, xyz[:, 2])):
-            lo, hi, width = self.min_bound[axis], self.max_bound[axis], self.interval[axis]
-            v64[:] = value
-            np.clip(v64, lo, hi, out=centre)
-            centre -= lo
-            centre /= width
-            np.floor(centre, out=centre)
-            index[:, axis] = centre
-            centre += 0.5
-            centre *= width
-            centre += lo
-            np.subtract(v64, centre, out=features[:, axis], casting="same_kind")
-            features[:, 3 + axis] = value
-        features[:, 6:8] = xyz[:, :2]
-        features[:, 8] = intensity
-        cell_key = index[:, 0] * self.size[1] + index[:, 1]
-        voxel_key = cell_key * self.size[2] + index[:, 2]
+        cell_key = np.empty(m, dtype=np.int64)
+        voxel_key = np.empty(m, dtype=np.int64)
+        _project_points(xyz[:, 0], xyz[:, 1], xyz[:, 2], rho, phi,
+                        intensity.astype(np.float32, copy=False), self.min_bound, self.max_bound,
+                        self.interval, int(self.size[1]), int(self.size[2]), index, features,
+                        cell_key, voxel_key)
         return PolarProjection(index, features, np.ones(m, dtype=bool) if in_grid is None
                                else in_grid, cell_key, voxel_key)
+
+
+@numba.njit(**JIT_OPTIONS)
+def _project_points(x: np.ndarray, y: np.ndarray, z: np.ndarray, rho: np.ndarray,
+                    phi: np.ndarray, intensity: np.ndarray, lo: np.ndarray, hi: np.ndarray,
+                    width: np.ndarray, phi_bins: int, z_bins: int, index: np.ndarray,
+                    features: np.ndarray, cell_key: np.ndarray, voxel_key: np.ndarray) -> None:
+    """One pass per point in the reference's float64 steps: i = floor((clip(v) - lo) / width),
+    offset = v - ((i + 0.5) * width + lo), from the *unclipped* v; features as FEATURE_NAMES."""
+    for i in range(len(x)):
+        for axis in range(3):
+            v = np.float64(rho[i] if axis == 0 else phi[i] if axis == 1 else z[i])
+            c = min(max(v, lo[axis]), hi[axis])
+            c = np.floor((c - lo[axis]) / width[axis])
+            index[i, axis] = np.int64(c)
+            features[i, axis] = np.float32(v - ((c + 0.5) * width[axis] + lo[axis]))
+        features[i, 3], features[i, 4], features[i, 5] = rho[i], phi[i], z[i]
+        features[i, 6], features[i, 7], features[i, 8] = x[i], y[i], intensity[i]
+        cell_key[i] = index[i, 0] * phi_bins + index[i, 1]
+        voxel_key[i] = cell_key[i] * z_bins + index[i, 2]
 
 
 def _polar(xyz: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

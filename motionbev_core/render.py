@@ -10,7 +10,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from motionbev_core.scan import LABEL_MOVING, LABEL_STATIC
+from motionbev_core.scan import LABEL_MOVING, LABEL_STATIC, finite_rows
 
 COLOURS = {
     "static": (0.62, 0.62, 0.62),
@@ -47,7 +47,7 @@ def render_labels(xyz: np.ndarray, label: np.ndarray, out: str | Path,
                   gt_moving: np.ndarray | None = None, extent: float = 50.0,
                   title: str = "") -> Path:
     """Points coloured by label; with ``gt_moving`` (bool), TP red / FP orange / FN blue."""
-    finite = np.isfinite(xyz).all(axis=1)
+    finite = finite_rows(xyz)
     pred = label == LABEL_MOVING
     fig, ax = _figure(extent, title)
     if gt_moving is None:
@@ -67,7 +67,7 @@ def render_labels(xyz: np.ndarray, label: np.ndarray, out: str | Path,
 def render_values(xyz: np.ndarray, values: np.ndarray, out: str | Path, extent: float = 50.0,
                   title: str = "", label: str = "motion [m]") -> Path:
     """Points coloured by a per-point value (e.g. the max motion channel); zeros drawn grey."""
-    finite = np.isfinite(xyz).all(axis=1)
+    finite = finite_rows(xyz)
     hot = finite & (values > 0)
     fig, ax = _figure(extent, title)
     ax.scatter(xyz[finite & ~hot, 0], xyz[finite & ~hot, 1], s=0.3, c=[COLOURS["static"]],

@@ -20,7 +20,7 @@ from typing import Any, Protocol
 import numpy as np
 
 from motionbev_core.errors import CloudFormatError
-from motionbev_core.scan import Scan
+from motionbev_core.scan import Scan, finite_rows
 from motionbev_core.stamps import split_stamp, stamp_to_ns
 
 # PointField datatype -> numpy type code (byte order added per cloud).
@@ -193,7 +193,7 @@ def xyz_of(records: np.ndarray) -> np.ndarray:
 
 def valid_xyz(xyz: np.ndarray) -> np.ndarray:
     """The one validity mask: finite x, y, z and not exactly (0, 0, 0) (a driver's 'no return')."""
-    return np.isfinite(xyz).all(axis=1) & (xyz != 0).any(axis=1)
+    return finite_rows(xyz) & ((xyz[:, 0] != 0) | (xyz[:, 1] != 0) | (xyz[:, 2] != 0))
 
 
 def encode(

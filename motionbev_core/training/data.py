@@ -28,6 +28,7 @@ from motionbev_core.errors import DatasetError
 from motionbev_core.grid import PolarGrid
 from motionbev_core.io.semantickitti import MOS_MOVING, MOS_STATIC, KittiSequence, mos_classes
 from motionbev_core.motion import MotionWindow, is_time_jump
+from motionbev_core.scan import finite_rows
 from motionbev_core.training.augment import sample_augment, sample_blank_mask, sample_intensity
 from motionbev_core.training.config import AugmentConfig
 from motionbev_core.training.targets import NUM_CLASSES, voxel_targets
@@ -84,7 +85,7 @@ def motion_frames(seq: KittiSequence,
     for frame in seq:
         if frame.labels is None:
             raise DatasetError(f"{seq.seq_dir}: scan {frame.name} has no label file")
-        finite = np.isfinite(frame.points[:, :3]).all(axis=1)
+        finite = finite_rows(frame.points[:, :3])
         points, labels = frame.points[finite], frame.labels[finite]
         jump = is_time_jump(last_stamp, frame.stamp_ns, runtime.motion.max_gap_s)
         outputs = window.reset() if jump else []
