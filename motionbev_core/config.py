@@ -48,6 +48,10 @@ class GridConfig(_Strict):
     z_bins: int = 32
     circular: bool = True
     mask_out_of_grid: bool = False
+    # Feed the points' intensity to the network (the last of the 9 point features); false:
+    # zeros. Intensity scales differ by sensor and driver and a simulator does not reproduce
+    # any of them, so the round-2 models are trained without it (a property of the model file).
+    intensity_feature: bool = True
 
     @model_validator(mode="after")
     def _check(self) -> GridConfig:

@@ -58,7 +58,8 @@ class PolarGrid:
         self.interval = (self.max_bound - self.min_bound) / (self.size - 1)
 
     def project(self, xyz: np.ndarray, intensity: np.ndarray | None = None) -> PolarProjection:
-        """Project finite float32 points [M, 3]; intensity [M] (zeros when None)."""
+        """Project finite float32 points [M, 3]; intensity [M] (zeros when None or when the
+        grid's ``intensity_feature`` is off)."""
         xyz, intensity = self._checked(xyz, intensity)
         rho, phi = _polar(xyz)
         return self._project(xyz, intensity, rho, phi, self._in_grid(rho, phi, xyz[:, 2]))
@@ -84,7 +85,7 @@ class PolarGrid:
         if not np.isfinite(xyz).all():
             raise ScanError("PolarGrid.project needs finite points; mask non-finite rows first")
         m = len(xyz)
-        if intensity is None:
+        if intensity is None or not self.cfg.intensity_feature:
             return xyz, np.zeros(m, dtype=np.float32)
         if len(intensity) != m:
             raise ScanError(f"intensity has {len(intensity)} values for {m} points")

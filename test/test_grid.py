@@ -56,3 +56,15 @@ def test_project_in_grid_is_the_in_grid_part_of_project(mask):
     for name in ("index", "features", "cell_key", "voxel_key"):
         assert np.array_equal(getattr(part, name), getattr(full, name)[sel]), name
     assert part.in_grid.all()
+
+
+def test_intensity_feature_off_gives_zero_intensity_and_the_same_geometry():
+    rng = np.random.default_rng(4)
+    xyz = rng.uniform(-30, 30, (500, 3)).astype(np.float32)
+    intensity = rng.random(500).astype(np.float32)
+    on = PolarGrid(GridConfig()).project(xyz, intensity)
+    off = PolarGrid(GridConfig(intensity_feature=False)).project(xyz, intensity)
+    np.testing.assert_array_equal(on.features[:, 8], intensity)
+    assert not off.features[:, 8].any()
+    np.testing.assert_array_equal(on.features[:, :8], off.features[:, :8])
+    np.testing.assert_array_equal(on.voxel_key, off.voxel_key)

@@ -177,3 +177,10 @@ def test_imported_authors_weights_reproduce_the_fixture(tmp_path, shared_dir):
                                torch.zeros(len(points), dtype=torch.int64), 1)
     assert (logits - fixture["point_logits"]).abs().max().item() < 1e-4
     assert torch.equal(logits.argmax(dim=1), fixture["point_labels"])
+
+
+def test_a_model_trained_without_intensity_runs_without_it():
+    """intensity_feature is part of the model's grid, so the runtime follows the model file."""
+    model_cfg = config_for_arch(TINY, DELAYED).with_overrides(grid={"intensity_feature": False})
+    adopted = with_model_geometry(DELAYED, model_cfg)
+    assert DELAYED.grid.intensity_feature and not adopted.grid.intensity_feature

@@ -115,7 +115,8 @@ def cache_folder(cache_dir: Path, seq: KittiSequence, runtime: MotionBEVConfig) 
         return [(p.name, p.stat().st_size) for p in sorted((seq.seq_dir / sub).glob(pattern))]
 
     blob = json.dumps({"version": CACHE_VERSION, "motion": runtime.motion.model_dump(mode="json"),
-                       "grid": runtime.grid.model_dump(mode="json"),
+                       "grid": runtime.grid.model_dump(mode="json",
+                                                       exclude={"intensity_feature"}),
                        "sequence": str(seq.seq_dir.resolve()), "poses": listing(".", "*.txt"),
                        "scans": listing("velodyne", "*.bin"),
                        "labels": listing("labels", "*.label")}, sort_keys=True)
