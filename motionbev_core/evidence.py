@@ -53,10 +53,9 @@ class EvidenceGate:
                                   self.cfg.dilate, self.cfg.min_share, self.cfg.min_cells)
         if keep.all():
             return GateResult(label, prob, n, 0, 0)
-        reject = _rejected(cell_key, label, comp.reshape(-1), keep)
-        label = np.where(reject, np.uint8(0), label).astype(np.uint8)
-        prob = np.where(reject, np.minimum(prob, np.float32(0.5)), prob).astype(np.float32)
-        return GateResult(label, prob, n, int((~keep).sum()), int(reject.sum()))
+        label, prob = label.copy(), prob.astype(np.float32)   # (copies: inputs stay as given)
+        rejected = _reject(cell_key, label, prob, comp.reshape(-1), keep)
+        return GateResult(label, prob, n, int((~keep).sum()), rejected)
 
 
 @numba.njit(**JIT_OPTIONS)
@@ -78,14 +77,16 @@ def _cell_masks(cell_key: np.ndarray, label: np.ndarray, channels: np.ndarray,
 
 
 @numba.njit(**JIT_OPTIONS)
-def _rejected(cell_key: np.ndarray, label: np.ndarray, comp: np.ndarray,
-              keep: np.ndarray) -> np.ndarray:
-    """bool [M]: moving points whose cluster failed."""
-    out = np.zeros(len(cell_key), dtype=np.bool_)
+def _reject(cell_key: np.ndarray, label: np.ndarray, prob: np.ndarray, comp: np.ndarray,
+            keep: np.ndarray) -> int:
+    """In place: moving points of failed clusters -> label 0, prob <= 0.5; how many."""
+    count = 0
     for i in range(len(cell_key)):
-        if label[i] == 1:
-            out[i] = not keep[comp[cell_key[i]]]
-    return out
+        if label[i] == 1 and not keep[comp[cell_key[i]]]:
+            label[i] = 0
+            prob[i] = min(prob[i], np.float32(0.5))
+            count += 1
+    return count
 
 
 def warm_up() -> None:
@@ -93,7 +94,7 @@ def warm_up() -> None:
     keys, label = np.zeros(1, np.int64), np.ones(1, np.uint8)
     moving, evidence = _cell_masks(keys, label, np.zeros((1, 1), np.float32), 4, 1)
     comp, keep, _ = _clusters(moving.reshape(2, 2), evidence.reshape(2, 2), True, 1, 0.5, 1)
-    _rejected(keys, label, comp.reshape(-1), keep)
+    _reject(keys, label, np.ones(1, np.float32), comp.reshape(-1), keep)
 
 
 @numba.njit(**JIT_OPTIONS)
