@@ -25,13 +25,17 @@ from dataclasses import dataclass
 from typing import Any, Protocol
 
 import numpy as np
-import torch
 
 from motionbev_core.config import GridConfig, MotionConfig, MotionImageConfig
 from motionbev_core.errors import ConfigError, ScanError
 from motionbev_core.grid import PolarGrid, float32_bound
 from motionbev_core.motion_causal import CausalChannels
-from motionbev_core.motion_kernels import reference_keys, span_into
+from motionbev_core.motion_kernels import (
+    gather_into,
+    reference_keys,
+    span_into,
+    transform_points,
+)
 from motionbev_core.scan import check_pose
 
 
@@ -170,10 +174,10 @@ class _Frame:
     token: Any
     xyz: np.ndarray
     pose: np.ndarray
-    channels: np.ndarray    # float32 [C, M], filled column by column as windows pass
+    channels: np.ndarray    # float32 [M, C], filled column by column as windows pass
 
     def output(self) -> MotionOutput:
-        return MotionOutput(self.token, np.ascontiguousarray(self.channels.T))
+        return MotionOutput(self.token, self.channels)
 
 
 class MotionWindow:
@@ -216,7 +220,7 @@ class MotionWindow:
         """Add a scan (finite float [M, 3] sensor-frame points, T_world_sensor [4, 4])."""
         points = _check_points(xyz)
         frame = _Frame(token, points, check_pose(pose),
-                       np.zeros((self.cfg.channels, points.shape[1]), dtype=np.float32))
+                       np.zeros((points.shape[1], self.cfg.channels), dtype=np.float32))
         self._frames.append(frame)
         held = len(self._frames)
         if held == self.cfg.window:
@@ -262,12 +266,12 @@ class MotionWindow:
                                 newest.channels)
             return
         if not self._delayed:
-            np.take(appeared, keys[-1], out=newest.channels[0], mode="clip")   # keys in range
+            gather_into(appeared, keys[-1], newest.channels, 0)
             return
         vanished = self._residual(prev, last)
         for k in range(cfg.window):
             image = appeared if k < cfg.n_last else vanished
-            np.take(image, keys[-1 - k], out=frames[-1 - k].channels[k], mode="clip")
+            gather_into(image, keys[-1 - k], frames[-1 - k].channels, k)
 
     def _height_span(self, keys: list[np.ndarray], heights: list[np.ndarray]) -> np.ndarray:
         """float32 [cells + 1]: max z - min z per cell (0 where empty); the extra cell is 0."""
@@ -304,10 +308,11 @@ class MotionWindow:
 
 
 def _transform(transform: np.ndarray, xyz: np.ndarray) -> np.ndarray:
-    """Apply a float64 [4, 4] transform to float32 points [3, M], in float32 (torch's addmm:
-    twice as fast as numpy's matmul for this shape)."""
-    t32 = torch.from_numpy(transform[:3].astype(np.float32))
-    return torch.addmm(t32[:, 3:], t32[:, :3], torch.from_numpy(xyz)).numpy()
+    """Apply a float64 [4, 4] transform to float32 points [3, M], in float32 (one compiled
+    single-threaded pass: a threaded BLAS call costs more than it computes for this shape)."""
+    out = np.empty_like(xyz)
+    transform_points(transform[:3].astype(np.float32), xyz, out)
+    return out
 
 
 def _check_points(xyz: np.ndarray) -> np.ndarray:

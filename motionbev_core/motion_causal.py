@@ -20,6 +20,8 @@ from collections.abc import Callable
 
 import numpy as np
 
+from motionbev_core.motion_kernels import gather_into
+
 # maps T_frame_newest (float64 [4, 4]) to the image keys of the newest scan's points in that frame
 KeysIn = Callable[[np.ndarray], np.ndarray]
 
@@ -38,11 +40,11 @@ class CausalChannels:
     def update(self, appeared: np.ndarray, vanished: np.ndarray, pose: np.ndarray,
                keys: np.ndarray, keys_in: KeysIn, out: np.ndarray) -> None:
         """Add the images of the window the newest scan (pose ``pose``, image keys ``keys``)
-        closes, then write its channels into ``out`` (float32 [n_last + n_prev, M])."""
+        closes, then write its channels into ``out`` (float32 [M, n_last + n_prev])."""
         self._images.appendleft((np.linalg.inv(pose), appeared, vanished))
         for k, (world_to_k, old_appeared, old_vanished) in enumerate(self._images):
             keys_k = keys if k == 0 else keys_in(world_to_k @ pose)
             if k < self.n_last:
-                np.take(old_appeared, keys_k, out=out[k], mode="clip")
+                gather_into(old_appeared, keys_k, out, k)
             if k < self.n_prev:
-                np.take(old_vanished, keys_k, out=out[self.n_last + k], mode="clip")
+                gather_into(old_vanished, keys_k, out, self.n_last + k)

@@ -49,6 +49,24 @@ def reference_keys(x: np.ndarray, y: np.ndarray, z: np.ndarray, yaw: np.ndarray,
 
 
 @numba.njit(**JIT_OPTIONS)
+def transform_points(t: np.ndarray, xyz: np.ndarray, out: np.ndarray) -> None:
+    """out = t[:, :3] @ xyz + t[:, 3:] for float32 [3, 4] ``t`` and points [3, M], in float32."""
+    for i in range(xyz.shape[1]):
+        x, y, z = xyz[0, i], xyz[1, i], xyz[2, i]
+        for r in range(3):
+            out[r, i] = t[r, 3] + ((t[r, 0] * x + t[r, 1] * y) + t[r, 2] * z)
+
+
+@numba.njit(**JIT_OPTIONS)
+def gather_into(image: np.ndarray, keys: np.ndarray, out: np.ndarray, column: int) -> None:
+    """out[i, column] = image[keys[i]] (keys past the end clipped to the last cell) into a
+    float32 [M, C] array, so the channels need no transpose afterwards."""
+    last = len(image) - 1
+    for i in range(len(keys)):
+        out[i, column] = image[min(keys[i], last)]
+
+
+@numba.njit(**JIT_OPTIONS)
 def span_into(keys: np.ndarray, z: np.ndarray, bounds: np.ndarray) -> None:
     """bounds[k] = (max(bounds[k, 0], z), min(bounds[k, 1], z)) for every point (key k); one
     [cells, 2] array, so that each point touches one cache line."""
@@ -60,9 +78,11 @@ def span_into(keys: np.ndarray, z: np.ndarray, bounds: np.ndarray) -> None:
 
 
 def warm_up() -> None:
-    """Compile (or load from the cache) both kernels on a few points."""
+    """Compile (or load from the cache) the kernels on a few points."""
     xyz = np.ones((3, 4), dtype=np.float32)
     keys = np.empty(4, dtype=np.intp)
     consts = np.array([0, 60, -4, 2, np.pi, 60], dtype=np.float32)
     reference_keys(xyz[0], xyz[1], xyz[2], xyz[0], consts, 4, 4, False, keys)
     span_into(keys, xyz[2], np.zeros((17, 2), np.float32))
+    transform_points(np.zeros((3, 4), np.float32), xyz, np.empty_like(xyz))
+    gather_into(np.zeros(17, np.float32), keys, np.zeros((4, 2), np.float32), 1)
