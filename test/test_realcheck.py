@@ -15,6 +15,7 @@ from motionbev_core.cli.main import app
 from motionbev_core.config import load_preset
 from motionbev_core.io.recordings import Recording, default_data_root
 from motionbev_core.scan import Scan
+from motionbev_core.segmenter import BUNDLED_MODELS
 from motionbev_core.tools.realcheck import baseline_candidate, check, labels_from_folder
 
 
@@ -59,7 +60,8 @@ def test_cli_runs_the_single_labelled_frame(tmp_path: Path):
         app, ["realcheck", "--recording", "kitti-single", "--out", str(tmp_path)])
     assert result.exit_code == 0, result.output
     rows = json.loads((tmp_path / "table.json").read_text())
-    assert {r["model"] for r in rows} >= {"motionbev-lite-delayed", "baseline (delayed)"}
+    bundled = Path(BUNDLED_MODELS["delayed"]).stem
+    assert {r["model"] for r in rows} >= {bundled, "baseline (delayed)"}
     assert all(r["labelled"] == 1 and r["points/frame"] == 123389 for r in rows)
     # one frame: no motion channel can be non-zero, so the baseline finds nothing
     assert next(r for r in rows if r["model"] == "baseline (delayed)")["moving/frame"] == 0
