@@ -32,7 +32,7 @@
     model_path: ""                  # TorchScript model file; "" = bundled default for the mode
     device: cpu                     # cpu | cuda | auto                              (model.device)
     evidence_gate: true             # moving clusters need motion residual (gate.enabled)
-    gate_min_share: 0.2             # of their cells near a residual         (gate.min_share)
+    gate_min_share: 0.35            # of their cells near a residual         (gate.min_share)
     num_threads: 2                  # torch threads = cores the node has alone; 1 if shared (model.num_threads)
 
     # --- outputs (read-only unless marked) ---

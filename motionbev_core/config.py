@@ -154,10 +154,10 @@ class GateConfig(_Strict):
     """The motion-evidence gate on the network's moving labels (``motionbev_core.evidence``)."""
 
     enabled: bool = True
-    min_share: float = 0.2   # of a moving cluster's BEV columns near a motion residual
+    min_share: float = 0.35  # of a moving cluster's BEV columns near a motion residual
     min_cells: int = 1       # and at least this many of them
     dilate: int = 1          # columns: how near a residual counts as near
-    min_channels: int = 1    # a residual: a point with this many non-zero channels (capped at
+    min_channels: int = 2    # a residual: a point with this many non-zero channels (capped at
     #                          the mode's channel count)
 
     @model_validator(mode="after")

@@ -34,9 +34,9 @@ from motionbev_core.motion_kernels import warm_up as warm_up_motion
 from motionbev_core.scan import LABEL_UNKNOWN, Result, Scan
 
 WEIGHTS_DIR = Path(__file__).resolve().parent / "weights"
-# The round-2 rt models for delayed / no_delay label far more real KITTI points moving than the
-# round-1 lite models (weights/README.md), so the lite ones stay the defaults for those modes.
-BUNDLED_MODELS = {"delayed": "motionbev-lite-delayed.pt", "no_delay": "motionbev-lite-no-delay.pt",
+# The defaults (weights/README.md): motionbev-rt trained on simulator v2 without intensity;
+# the round-1 lite files ship beside them for comparison (``--model`` / ``model_path``).
+BUNDLED_MODELS = {"delayed": "motionbev-rt-delayed.pt", "no_delay": "motionbev-rt-no-delay.pt",
                   "causal": "motionbev-rt-causal.pt"}
 
 
