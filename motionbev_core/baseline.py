@@ -127,7 +127,9 @@ class BaselinePredictor:
 
 
 def baseline_segmenter(cfg: MotionBEVConfig, params: BaselineConfig | None = None) -> Segmenter:
-    """A ``Segmenter`` that labels with the geometric rule instead of the network."""
+    """A ``Segmenter`` that labels with the geometric rule instead of the network (no
+    motion-evidence gate: the rule's moving points are motion evidence already)."""
+    cfg = cfg.with_overrides(gate={"enabled": False})
     return Segmenter(cfg, predictor=BaselinePredictor(cfg, params))
 
 

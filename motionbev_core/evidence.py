@@ -41,12 +41,15 @@ class EvidenceGate:
         self.rows, self.cols, self.circular = grid.rho_bins, grid.phi_bins, grid.circular
 
     def apply(self, cell_key: np.ndarray, label: np.ndarray, prob: np.ndarray,
-              channels: np.ndarray) -> GateResult:
-        """Gate the labels (0/1/255) of M in-grid points with their cell keys and channels."""
+              channels: np.ndarray, filled: int | None = None) -> GateResult:
+        """Gate the labels (0/1/255) of M in-grid points with their cell keys and channels;
+        ``filled``: how many channels were computed (default: all), which caps min_channels
+        (the first scans after a start have one or a few)."""
         if not self.cfg.enabled or not (label == 1).any():
             return GateResult(label, prob, 0, 0, 0)
         cells = self.rows * self.cols
-        need = min(self.cfg.min_channels, max(channels.shape[1], 1))
+        computed = channels.shape[1] if filled is None else min(filled, channels.shape[1])
+        need = min(self.cfg.min_channels, max(computed, 1))
         moving_cell, evidence_cell = _cell_masks(cell_key, label, channels, cells, need)
         comp, keep, n = _clusters(moving_cell.reshape(self.rows, self.cols),
                                   evidence_cell.reshape(self.rows, self.cols), self.circular,

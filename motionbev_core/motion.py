@@ -49,6 +49,7 @@ class MotionOutput:
 
     token: Any              # the token given to push() with this scan
     channels: np.ndarray    # float32 [M, C], C = MotionConfig.channels
+    filled: int = 0         # channels computed (the rest stayed zero: too few scans so far)
 
 
 class ImageGeometry(Protocol):
@@ -175,9 +176,10 @@ class _Frame:
     xyz: np.ndarray
     pose: np.ndarray
     channels: np.ndarray    # float32 [M, C], filled column by column as windows pass
+    filled: int = 0         # columns computed so far
 
     def output(self) -> MotionOutput:
-        return MotionOutput(self.token, self.channels)
+        return MotionOutput(self.token, self.channels, self.filled)
 
 
 class MotionWindow:
@@ -261,17 +263,19 @@ class MotionWindow:
         last = self._height_span(keys[n_prev:], heights[n_prev:])
         appeared = self._residual(last, prev)
         if self._causal is not None:
-            self._causal.update(appeared, self._residual(prev, last), newest.pose, keys[-1],
-                                lambda t: self.geometry.cell_keys(_transform(t, newest.xyz)),
-                                newest.channels)
+            newest.filled = self._causal.update(
+                appeared, self._residual(prev, last), newest.pose, keys[-1],
+                lambda t: self.geometry.cell_keys(_transform(t, newest.xyz)), newest.channels)
             return
         if not self._delayed:
             gather_into(appeared, keys[-1], newest.channels, 0)
+            newest.filled = 1
             return
         vanished = self._residual(prev, last)
         for k in range(cfg.window):
             image = appeared if k < cfg.n_last else vanished
             gather_into(image, keys[-1 - k], frames[-1 - k].channels, k)
+            frames[-1 - k].filled += 1
 
     def _height_span(self, keys: list[np.ndarray], heights: list[np.ndarray]) -> np.ndarray:
         """float32 [cells + 1]: max z - min z per cell (0 where empty); the extra cell is 0."""

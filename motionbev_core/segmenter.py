@@ -208,7 +208,7 @@ class Segmenter:
         channels = np.zeros((n, self.cfg.motion.channels), dtype=np.float32)
         sel, proj = self.grid.project_in_grid(scan.xyz)
         for _ in range(runs):
-            self._infer(_Pending(scan, sel, sel, proj), channels)
+            self._infer(_Pending(scan, sel, sel, proj), channels, channels.shape[1])
 
     def _check_time(self, stamp_ns: int, stale_before_ns: int | None) -> list[Result]:
         jump = self.is_time_jump(stamp_ns)
@@ -225,10 +225,11 @@ class Segmenter:
             if stale_before_ns is not None and out.token.scan.stamp_ns < stale_before_ns:
                 self.dropped_stale += 1
             else:
-                results.append(self._infer(out.token, out.channels))
+                results.append(self._infer(out.token, out.channels, out.filled))
         return results
 
-    def _infer(self, pending: _Pending, channels: np.ndarray) -> Result:
+    def _infer(self, pending: _Pending, channels: np.ndarray, filled: int) -> Result:
+        """Label one scan; ``filled``: how many of its motion channels were computed."""
         t0 = time.perf_counter()
         scan, proj, point_idx = pending.scan, pending.proj, pending.point_idx
         label = np.full(len(scan), LABEL_UNKNOWN, dtype=np.uint8)
@@ -242,7 +243,7 @@ class Segmenter:
                 pred = np.where(unscored, LABEL_UNKNOWN, pred).astype(np.uint8)
                 self.unscored += int(unscored.sum())
             t1 = time.perf_counter()
-            gated = self.gate.apply(proj.cell_key, pred, prob, in_grid)
+            gated = self.gate.apply(proj.cell_key, pred, prob, in_grid, filled)
             self.gate_rejected += gated.rejected_points
             label[point_idx], moving_prob[point_idx] = gated.label, gated.prob
         timings = dict(pending.timings_ms)

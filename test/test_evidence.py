@@ -109,3 +109,13 @@ def test_min_channels_asks_for_residual_in_several_channels():
     assert g.apply(keys, label, prob, two).label.all()
     d0 = np.array([[1], [0]], np.float32)                   # no_delay: capped at 1 channel
     assert g.apply(keys, label, prob, d0).label.all()
+
+
+def test_min_channels_is_capped_by_the_channels_computed_so_far():
+    """The first delayed scans after a start get one or a few channels: one suffices there."""
+    keys = cells([5], [5, 6])
+    one = np.array([[0, 0, 1], [0, 0, 0]], np.float32)
+    g = EvidenceGate(GateConfig(min_channels=2, dilate=0), GRID)
+    label, prob = np.ones(2, np.uint8), np.full(2, 0.9, np.float32)
+    assert not g.apply(keys, label, prob, one, filled=3).label.any()
+    assert g.apply(keys, label, prob, one, filled=1).label.all()

@@ -344,3 +344,18 @@ def test_points_are_copied_on_push() -> None:
     outs += window.flush()
     for got, expected in zip(outs, want, strict=True):
         np.testing.assert_array_equal(got.channels, expected)
+
+
+@pytest.mark.parametrize("mode", ["delayed", "no_delay", "causal"])
+def test_outputs_say_how_many_channels_were_computed(mode):
+    rng = np.random.default_rng(3)
+    frames = [(rng.uniform(-20, 20, (300, 3)), yaw_pose(0.5 * k, 0.0, 0.0)) for k in range(12)]
+    window = MotionWindow(MotionConfig(mode=mode), GridConfig())
+    outs = [o for xyz, pose in frames for o in window.push(xyz, pose)] + window.flush()
+    filled = [o.filled for o in outs]
+    if mode == "delayed":    # scan t is in the full windows ending at scans max(7, t)..min(t + 7, 11)
+        assert filled == [len(range(max(7, t), min(t + 7, 11) + 1)) for t in range(12)]
+    elif mode == "no_delay":
+        assert filled == [0] + [1] * 11
+    else:
+        assert filled[0] == 0 and filled[-1] == 8 and filled == sorted(filled)
