@@ -353,7 +353,7 @@ def test_outputs_say_how_many_channels_were_computed(mode):
     window = MotionWindow(MotionConfig(mode=mode), GridConfig())
     outs = [o for xyz, pose in frames for o in window.push(xyz, pose)] + window.flush()
     filled = [o.filled for o in outs]
-    if mode == "delayed":    # scan t is in the full windows ending at scans max(7, t)..min(t + 7, 11)
+    if mode == "delayed":    # scan t: in the full windows ending at max(7, t)..min(t + 7, 11)
         assert filled == [len(range(max(7, t), min(t + 7, 11) + 1)) for t in range(12)]
     elif mode == "no_delay":
         assert filled == [0] + [1] * 11

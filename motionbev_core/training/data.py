@@ -258,11 +258,12 @@ class MosDataset(torch.utils.data.Dataset):
         blank = None
         if self.augment is not None:
             rng = np.random.default_rng([self.seed, self.epoch, i])
-            blank = sample_blank_mask(self.augment, xyz, rng)
+            original = xyz
             xyz = sample_augment(self.augment, rng).apply(xyz)
             gain = sample_intensity(self.augment, rng)
             if gain is not None:
                 value = np.clip(value * np.float32(gain), 0.0, 1.0)
+            blank = sample_blank_mask(self.augment, original, rng)
         proj = self.grid.project(xyz, value)
         keep = proj.in_grid
         mos = mos_classes(data.labels[keep])
