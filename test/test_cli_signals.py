@@ -38,7 +38,7 @@ def _wait_for_tmp(proc, folder, timeout_s=120.0):
 
 # The double SIGINT had two failures. One is fixed: a Ctrl-C landing inside tempfile.mkdtemp left
 # the hidden folder behind (test_bag_writer.py::test_ctrl_c_inside_the_temporary_folders_mkdir_
-# leaves_nothing). Still open: rarely (1 of 2 whole-suite runs this session, 0 of 8 single runs)
+# leaves_nothing). Still open: rarely (1 of 3 whole-suite runs this session, 0 of 8 single runs)
 # the process dies of the first SIGINT with the default action (exit -2, empty stderr), although
 # the C-level SIGINT handler is Python's after numba, torch, KISS-ICP and the warm-up (checked
 # with sigaction). Not traced.
