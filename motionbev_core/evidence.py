@@ -28,7 +28,6 @@ class GateResult:
 
     label: np.ndarray        # uint8 [M]: the gated labels
     prob: np.ndarray         # float32 [M]: moving probability, capped at 0.5 where rejected
-    clusters: int            # predicted-moving clusters
     rejected: int            # clusters without enough motion evidence
     rejected_points: int     # points whose label went from moving to static
 
@@ -46,19 +45,19 @@ class EvidenceGate:
         ``filled``: how many channels were computed (default: all), which caps min_channels
         (the first scans after a start have one or a few)."""
         if not self.cfg.enabled or not (label == 1).any():
-            return GateResult(label, prob, 0, 0, 0)
+            return GateResult(label, prob, 0, 0)
         cells = self.rows * self.cols
         computed = channels.shape[1] if filled is None else min(filled, channels.shape[1])
         need = min(self.cfg.min_channels, max(computed, 1))
         moving_cell, evidence_cell = _cell_masks(cell_key, label, channels, cells, need)
-        comp, keep, n = _clusters(moving_cell.reshape(self.rows, self.cols),
+        comp, keep = _clusters(moving_cell.reshape(self.rows, self.cols),
                                   evidence_cell.reshape(self.rows, self.cols), self.circular,
                                   self.cfg.dilate, self.cfg.min_share, self.cfg.min_cells)
         if keep.all():
-            return GateResult(label, prob, n, 0, 0)
+            return GateResult(label, prob, 0, 0)
         label, prob = label.copy(), prob.astype(np.float32)   # (copies: inputs stay as given)
         rejected = _reject(cell_key, label, prob, comp.reshape(-1), keep)
-        return GateResult(label, prob, n, int((~keep).sum()), rejected)
+        return GateResult(label, prob, int((~keep).sum()), rejected)
 
 
 @numba.njit(**JIT_OPTIONS)
@@ -96,14 +95,14 @@ def warm_up() -> None:
     """Compile (or load from numba's cache) the kernels, so the first scan does not wait."""
     keys, label = np.zeros(1, np.int64), np.ones(1, np.uint8)
     moving, evidence = _cell_masks(keys, label, np.zeros((1, 1), np.float32), 4, 1)
-    comp, keep, _ = _clusters(moving.reshape(2, 2), evidence.reshape(2, 2), True, 1, 0.5, 1)
+    comp, keep = _clusters(moving.reshape(2, 2), evidence.reshape(2, 2), True, 1, 0.5, 1)
     _reject(keys, label, np.ones(1, np.float32), comp.reshape(-1), keep)
 
 
 @numba.njit(**JIT_OPTIONS)
 def _clusters(moving: np.ndarray, evidence: np.ndarray, circular: bool, dilate: int,
-              min_share: float, min_cells: int) -> tuple[np.ndarray, np.ndarray, int]:
-    """(cluster id per cell, -1 where not moving; keep flag per cluster; cluster count)."""
+              min_share: float, min_cells: int) -> tuple[np.ndarray, np.ndarray]:
+    """(cluster id per cell, -1 where not moving; keep flag per cluster)."""
     rows, cols = moving.shape
     comp = np.full((rows, cols), -1, dtype=np.int64)
     stack = np.empty(rows * cols, dtype=np.int64)
@@ -142,7 +141,7 @@ def _clusters(moving: np.ndarray, evidence: np.ndarray, circular: bool, dilate: 
     keep = np.empty(n, dtype=np.bool_)
     for k in range(n):
         keep[k] = backed[k] >= min_cells and backed[k] >= min_share * size[k]
-    return comp, keep, n
+    return comp, keep
 
 
 @numba.njit(**JIT_OPTIONS)
