@@ -1,8 +1,9 @@
-"""Benchmark MotionWindow.push on 120k-point HDL-64-like synthetic scans, one CPU thread.
+"""Benchmark MotionWindow.push on 120k-point HDL-64-like synthetic scans, 1 and 2 threads.
 
-Run: PYTHONPATH=. python bench/motion_features.py [--frames 60]
-Prints ms per push (median, p90) for the reference and network-grid paths after warm-up,
-and the per-cell max/min reduction backends measured on the same cell keys.
+Run: PYTHONPATH=. python bench/motion_features.py [--frames 60] [--threads 1 2]
+Prints ms per push (median, p90) for the reference and network-grid paths after warm-up, per
+MotionWindow thread count (the Segmenter gives it ``model.num_threads``, default 2), and the
+per-cell max/min reduction backends measured on the same cell keys (one thread).
 """
 
 from __future__ import annotations
@@ -19,6 +20,7 @@ from collections.abc import Callable  # noqa: E402
 import numpy as np  # noqa: E402
 import torch  # noqa: E402
 
+from motionbev_core import allocator  # noqa: E402
 from motionbev_core.config import GridConfig, MotionConfig  # noqa: E402
 from motionbev_core.motion import MotionWindow  # noqa: E402
 from motionbev_core.motion_kernels import span_into, warm_up  # noqa: E402
@@ -78,13 +80,13 @@ def synthetic_sequence(frames: int, seed: int = 0) -> list[tuple[np.ndarray, np.
     return out
 
 
-def time_pushes(windows: dict[tuple[str, str], MotionWindow],
+def time_pushes(windows: dict[tuple[str, str, int], MotionWindow],
                 seq: list[tuple[np.ndarray, np.ndarray]],
-                warmup: int) -> dict[tuple[str, str], tuple[np.ndarray, np.ndarray]]:
+                warmup: int) -> dict[tuple[str, str, int], tuple[np.ndarray, np.ndarray]]:
     """Wall-clock and process CPU ms of each push after the warm-up. The windows take turns
     on every scan, so that load from other processes affects them alike."""
-    wall: dict[tuple[str, str], list[float]] = {name: [] for name in windows}
-    cpu: dict[tuple[str, str], list[float]] = {name: [] for name in windows}
+    wall: dict[tuple[str, str, int], list[float]] = {name: [] for name in windows}
+    cpu: dict[tuple[str, str, int], list[float]] = {name: [] for name in windows}
     names = list(windows)
     for i, (xyz, pose) in enumerate(seq):
         for name in names[i % len(names):] + names[:i % len(names)]:
@@ -133,21 +135,30 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--frames", type=int, default=60, help="timed pushes per path")
     parser.add_argument("--warmup", type=int, default=10)
+    parser.add_argument("--threads", type=int, nargs="+", default=[1, 2],
+                        help="MotionWindow thread counts to time")
+    parser.add_argument("--no-malloc-tuning", action="store_true",
+                        help="keep glibc's default malloc thresholds (the node and CLI tune them)")
     args = parser.parse_args()
+    tuned = not args.no_malloc_tuning and allocator.tune()
     torch.set_num_threads(1)
     warm_up()
     seq = synthetic_sequence(args.frames + args.warmup)
     points = np.mean([len(xyz) for xyz, _ in seq])
     print(f"{len(seq)} synthetic scans, {points:,.0f} points each on average, "
-          f"window N=8, torch threads {torch.get_num_threads()}, BLAS/OMP threads 1")
+          f"window N=8, torch threads {torch.get_num_threads()}, BLAS/OMP threads 1, "
+          f"malloc tuning {'on' if tuned else 'off'}")
     print("(cpu = this process's CPU time; it differs from wall time when the cores are shared)")
-    windows = {(grid, mode): MotionWindow(MotionConfig(feature_grid=grid, mode=mode), GridConfig())
-               for grid in ("reference", "network") for mode in ("delayed", "no_delay")}
+    windows = {(grid, mode, n): MotionWindow(MotionConfig(feature_grid=grid, mode=mode),
+                                             GridConfig(), threads=n)
+               for grid in ("reference", "network") for mode in ("delayed", "no_delay")
+               for n in args.threads}
     times = time_pushes(windows, seq, args.warmup)
-    print(f"{'feature_grid':<12} {'mode':<9} {'median ms':>10} {'p90 ms':>8} {'cpu median ms':>14}")
-    for (grid, mode), (wall, cpu) in times.items():
-        print(f"{grid:<12} {mode:<9} {np.median(wall):>10.2f} {np.percentile(wall, 90):>8.2f} "
-              f"{np.median(cpu):>14.2f}")
+    print(f"{'feature_grid':<12} {'mode':<9} {'threads':>7} {'median ms':>10} {'p90 ms':>8} "
+          f"{'cpu median ms':>14}")
+    for (grid, mode, n), (wall, cpu) in times.items():
+        print(f"{grid:<12} {mode:<9} {n:>7} {np.median(wall):>10.2f} "
+              f"{np.percentile(wall, 90):>8.2f} {np.median(cpu):>14.2f}")
 
     window = MotionWindow(MotionConfig())
     keys = np.concatenate([window.geometry.cell_keys(np.ascontiguousarray(xyz.T))

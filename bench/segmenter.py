@@ -1,6 +1,7 @@
 """End-to-end Segmenter timing per stage on simulated HDL-64 scans (~120k points).
 
     PYTHONPATH=. python bench/segmenter.py [--threads 2] [--frames 30] [--archs A B] [--authors]
+        [--no-malloc-tuning]
 
 For each architecture: a model file (the bundled delayed one for motionbev-lite and
 motionbev-rt, else random weights: timing does not depend on the weights) runs in a Segmenter
@@ -29,6 +30,7 @@ import numpy as np
 import torch
 from torch.utils.flop_counter import FlopCounterMode
 
+from motionbev_core import allocator
 from motionbev_core.config import load_preset
 from motionbev_core.model.arch import get_preset
 from motionbev_core.model.modelfile import config_for_arch, export_model
@@ -125,12 +127,15 @@ def main() -> None:
     parser.add_argument("--archs", nargs="+", default=["motionbev", "motionbev-lite"])
     parser.add_argument("--authors", action="store_true",
                         help="also time the authors' forward stand-in (reference arch)")
+    parser.add_argument("--no-malloc-tuning", action="store_true",
+                        help="keep glibc's default malloc thresholds (the node and CLI tune them)")
     args = parser.parse_args()
+    tuned = not args.no_malloc_tuning and allocator.tune()
     torch.set_num_threads(args.threads)
     frames = list(simulate_sequence(args.frames, "hdl64", seed=7, scenario="cruise"))
     points = np.median([len(f.points) for f in frames])
     print(f"{len(frames)} simulated HDL-64 frames, median {points:.0f} points, "
-          f"{args.threads} threads\n")
+          f"{args.threads} threads, malloc tuning {'on' if tuned else 'off'}\n")
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
         for arch_name in args.archs:

@@ -8,6 +8,7 @@
     odom_topic: odom                # nav_msgs/Odometry (pose_source: odometry), pose of the base frame
     input_reliability: best_effort  # best_effort (SensorDataQoS, live) | reliable (bag replay)
     queue_depth: 1                  # scans waiting for the worker; newest wins, drops are counted
+    pipeline: true                  # network + publish of one scan overlap the next scan's features
     max_label_age_s: 0.0            # drop (and count) older labels; 0 = no limit (dynamic)
 
     # --- poses ---

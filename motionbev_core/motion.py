@@ -20,9 +20,12 @@ so that a point's motion cell is its BEV column ``PolarGrid.project().cell_key``
 from __future__ import annotations
 
 import math
+import weakref
 from collections import deque
+from collections.abc import Callable, Sequence
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
-from typing import Any, Protocol
+from typing import Any, Protocol, TypeVar
 
 import numpy as np
 
@@ -37,6 +40,9 @@ from motionbev_core.motion_kernels import (
     transform_points,
 )
 from motionbev_core.scan import check_pose
+
+T = TypeVar("T")
+R = TypeVar("R")
 
 
 def is_time_jump(last_stamp_ns: int | None, stamp_ns: int, max_gap_s: float) -> bool:
@@ -191,9 +197,14 @@ class MotionWindow:
     it compares the newest min(n_last, held - 1) scans with the older ones (zeros for the
     first scan only). ``causal``: push() returns this scan's N channels at once, from the last
     windows' images (``motion_causal``; start-up windows as in no_delay, so channel 0 is D0).
+
+    ``threads`` 2 or more: the older and the newer half of each window (transform, keys, height
+    span) and the channel gathers run on two threads; the compiled loops and numpy release the
+    GIL, and the results are the same as on one.
     """
 
-    def __init__(self, motion: MotionConfig, grid: GridConfig | None = None) -> None:
+    def __init__(self, motion: MotionConfig, grid: GridConfig | None = None,
+                 threads: int = 1) -> None:
         self.cfg = motion
         self.geometry: ImageGeometry
         if motion.feature_grid == "network":
@@ -212,6 +223,10 @@ class MotionWindow:
         self._causal = CausalChannels(motion.n_last, motion.n_prev) \
             if motion.mode == "causal" else None
         self._frames: deque[_Frame] = deque()
+        self._pool: ThreadPoolExecutor | None = None
+        if threads > 1:
+            self._pool = ThreadPoolExecutor(2, thread_name_prefix="motionbev-motion")
+            weakref.finalize(self, self._pool.shutdown, wait=False)
 
     @property
     def fill(self) -> int:
@@ -250,17 +265,13 @@ class MotionWindow:
     def _update(self, n_prev: int) -> None:
         """Compute the window whose newest scan is the last one pushed; its oldest ``n_prev``
         scans are the "previous" group (``cfg.n_prev`` once the window is full)."""
-        cfg, frames = self.cfg, self._frames
+        cfg, frames = self.cfg, list(self._frames)
         newest = frames[-1]
         world_to_newest = np.linalg.inv(newest.pose)
-        keys, heights = [], []
-        for frame in frames:
-            xyz = frame.xyz if frame is newest else _transform(world_to_newest @ frame.pose,
-                                                                frame.xyz)
-            keys.append(self.geometry.cell_keys(xyz))
-            heights.append(xyz[2])
-        prev = self._height_span(keys[:n_prev], heights[:n_prev])
-        last = self._height_span(keys[n_prev:], heights[n_prev:])
+        (keys_prev, prev), (keys_last, last) = self._map(
+            lambda group: self._height_span(group, newest, world_to_newest),
+            (frames[:n_prev], frames[n_prev:]))
+        keys = keys_prev + keys_last
         appeared = self._residual(last, prev)
         if self._causal is not None:
             newest.filled = self._causal.update(
@@ -272,21 +283,36 @@ class MotionWindow:
             newest.filled = 1
             return
         vanished = self._residual(prev, last)
-        for k in range(cfg.window):
-            image = appeared if k < cfg.n_last else vanished
-            gather_into(image, keys[-1 - k], frames[-1 - k].channels, k)
-            frames[-1 - k].filled += 1
+        # channel k of the k-th newest scan: "appeared" for the newest n_last, else "vanished"
+        jobs = [(appeared if k < cfg.n_last else vanished, keys[-1 - k], frames[-1 - k].channels,
+                 k) for k in range(cfg.window)]
+        half = len(jobs) // 2
+        self._map(lambda part: [gather_into(*job) for job in part], (jobs[:half], jobs[half:]))
+        for frame in frames:
+            frame.filled += 1
 
-    def _height_span(self, keys: list[np.ndarray], heights: list[np.ndarray]) -> np.ndarray:
-        """float32 [cells + 1]: max z - min z per cell (0 where empty); the extra cell is 0."""
+    def _map(self, fn: Callable[[T], R], items: Sequence[T]) -> list[R]:
+        """``fn`` over ``items``, on the pool's threads when there is one."""
+        if self._pool is None:
+            return [fn(item) for item in items]
+        return list(self._pool.map(fn, items))
+
+    def _height_span(self, frames: Sequence[_Frame], newest: _Frame,
+                     world_to_newest: np.ndarray) -> tuple[list[np.ndarray], np.ndarray]:
+        """The cell keys of ``frames`` in the newest scan's frame, and their height span:
+        float32 [cells + 1], max z - min z per cell (0 where empty; the extra cell is 0)."""
         bounds = np.empty((self.geometry.num_cells + 1, 2), dtype=np.float32)
         bounds[:, 0], bounds[:, 1] = -np.inf, np.inf
-        for key, z in zip(keys, heights, strict=True):
-            span_into(key, z, bounds)
+        keys = []
+        for frame in frames:
+            xyz = frame.xyz if frame is newest else _transform(world_to_newest @ frame.pose,
+                                                                frame.xyz)
+            keys.append(self.geometry.cell_keys(xyz))
+            span_into(keys[-1], xyz[2], bounds)
         span = bounds[:, 0] - bounds[:, 1]
         span[span < 0] = 0
         span[-1] = 0
-        return span
+        return keys, span
 
     def _residual(self, minuend: np.ndarray, subtrahend: np.ndarray) -> np.ndarray:
         """``minuend - subtrahend`` where the minuend is a significant height, else 0."""

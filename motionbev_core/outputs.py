@@ -12,6 +12,9 @@ from motionbev_core.errors import CloudFormatError, ScanError
 from motionbev_core.io.pointcloud2 import CloudFactory, encode, take_records, valid_xyz, xyz_of
 from motionbev_core.scan import LABEL_MOVING, LABEL_STATIC, LABEL_UNKNOWN, Result
 
+_KNOWN_LABELS = np.zeros(256, dtype=bool)
+_KNOWN_LABELS[[LABEL_STATIC, LABEL_MOVING, LABEL_UNKNOWN]] = True
+
 
 def split_records(
     records: np.ndarray,
@@ -28,7 +31,8 @@ def split_records(
     label = np.asarray(label)
     if label.shape != (len(records),):
         raise CloudFormatError(f"label has shape {label.shape}, expected [{len(records)}]")
-    bad = ~np.isin(label, (LABEL_STATIC, LABEL_MOVING, LABEL_UNKNOWN))
+    bad = ~_KNOWN_LABELS[label] if label.dtype == np.uint8 else \
+        ~np.isin(label, (LABEL_STATIC, LABEL_MOVING, LABEL_UNKNOWN))
     if bad.any():
         raise CloudFormatError(f"label has values outside {{0, 1, 255}}: {np.unique(label[bad])}")
     if valid is None:
@@ -89,14 +93,18 @@ def result_clouds(result: Result, factory: CloudFactory, static_includes_out_of_
     records = without_output_fields(scan.fields)
     clouds: dict[str, Any] = {}
     if "labeled" in which:
+        invalid = ~scan.finite  # only these can be non-finite (the others are valid points)
+        dense = not invalid.any() or bool(np.isfinite(xyz_of(records[invalid])).all())
         clouds["labeled"] = encode(records, labeled_fields(records, result),
-                                   scan.header, factory, shape=scan.shape)
+                                   scan.header, factory, shape=scan.shape, is_dense=dense)
     if "moving" in which or "static" in which:
         moving, static = split_records(records, result.label, static_includes_out_of_range,
                                        valid=scan.finite)
         for name, idx in (("moving", moving), ("static", static)):
             if name in which:
-                clouds[name] = encode(take_records(records, idx), {}, scan.header, factory)
+                # valid points only, so finite: no need to look
+                clouds[name] = encode(take_records(records, idx), {}, scan.header, factory,
+                                      is_dense=True)
     return clouds
 
 

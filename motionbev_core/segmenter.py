@@ -110,7 +110,7 @@ class Segmenter:
         self.motion_bev = motion_bev
         self.cfg = self.predictor.cfg
         self.grid = PolarGrid(self.cfg.grid)
-        self.window = MotionWindow(self.cfg.motion, self.cfg.grid)
+        self.window = MotionWindow(self.cfg.motion, self.cfg.grid, self.cfg.model.num_threads)
         self.gate = EvidenceGate(self.cfg.gate, self.cfg.grid)
         self.gate_rejected = 0  # points the evidence gate turned from moving to static
         self.resets = 0
@@ -151,9 +151,20 @@ class Segmenter:
         runs (counted in ``dropped_stale``), so a worker that has fallen behind spends no time
         on labels nobody wants any more and can take the next scans sooner.
         """
+        return self.infer(self.prepare(scan), stale_before_ns)
+
+    def prepare(self, scan: Scan) -> list[MotionOutput]:
+        """The stages before the network (projection, motion window) for one scan; returns the
+        scans whose motion channels became complete, for :meth:`infer`. ``push`` is the two in
+        one; a pipeline may run ``prepare`` of one scan while ``infer`` runs on an earlier one
+        (they share no state), each from one thread at a time."""
         if scan.pose is None:
             raise PoseError(f"scan at stamp {scan.stamp_ns} ns has no pose")
-        results = self._check_time(scan.stamp_ns, stale_before_ns)
+        jump = self.is_time_jump(scan.stamp_ns)
+        outputs = self._flush_window() if jump else []
+        self.resets += int(jump)
+        self._last_stamp_ns = scan.stamp_ns
+        self._stamps.append(scan.stamp_ns)
         t0 = time.perf_counter()
         finite = scan.finite
         all_finite = bool(finite.all())
@@ -167,23 +178,28 @@ class Segmenter:
         sel, proj = self.grid.project_in_grid(xyz, intensity)
         pending = _Pending(scan, sel if finite_idx is None else finite_idx[sel], sel, proj)
         t1 = time.perf_counter()
-        outputs = self.window.push(xyz, scan.pose, token=pending)
+        completed = self.window.push(xyz, scan.pose, token=pending)
         t2 = time.perf_counter()
         pending.timings_ms["preprocess"] = (t1 - t0) * 1e3
-        for out in outputs:
+        for out in completed:
             out.token.timings_ms["features"] = (t2 - t1) * 1e3
-        return results + self._complete(outputs, stale_before_ns)
+        return outputs + completed
+
+    def infer(self, outputs: list[MotionOutput],
+              stale_before_ns: int | None = None) -> list[Result]:
+        """Run the network and the gate on the outputs of :meth:`prepare` (or of a flush) whose
+        scan is not stale (``push``); count the others."""
+        results = []
+        for out in outputs:
+            if stale_before_ns is not None and out.token.scan.stamp_ns < stale_before_ns:
+                self.dropped_stale += 1
+            else:
+                results.append(self._infer(out.token, out.channels, out.filled))
+        return results
 
     def flush(self, stale_before_ns: int | None = None) -> list[Result]:
         """End of sequence: the results of every scan still in the window, in order."""
-        self._last_stamp_ns = None
-        self._stamps.clear()
-        t0 = time.perf_counter()
-        outputs = self.window.flush()
-        features_ms = (time.perf_counter() - t0) * 1e3
-        for out in outputs:
-            out.token.timings_ms["features"] = features_ms
-        return self._complete(outputs, stale_before_ns)
+        return self.infer(self._flush_window(), stale_before_ns)
 
     def reset(self, stale_before_ns: int | None = None) -> list[Result]:
         """Time jump or pose loss: finish the pending scans, then start a fresh window."""
@@ -210,23 +226,16 @@ class Segmenter:
         for _ in range(runs):
             self._infer(_Pending(scan, sel, sel, proj), channels, channels.shape[1])
 
-    def _check_time(self, stamp_ns: int, stale_before_ns: int | None) -> list[Result]:
-        jump = self.is_time_jump(stamp_ns)
-        results = self.reset(stale_before_ns) if jump else []
-        self.resets += int(jump)
-        self._last_stamp_ns = stamp_ns
-        self._stamps.append(stamp_ns)
-        return results
-
-    def _complete(self, outputs: list[MotionOutput], stale_before_ns: int | None) -> list[Result]:
-        """Infer the outputs whose scan is not stale; count the others."""
-        results = []
+    def _flush_window(self) -> list[MotionOutput]:
+        """Every scan still in the window, with the channels it has; the window starts afresh."""
+        self._last_stamp_ns = None
+        self._stamps.clear()
+        t0 = time.perf_counter()
+        outputs = self.window.flush()
+        features_ms = (time.perf_counter() - t0) * 1e3
         for out in outputs:
-            if stale_before_ns is not None and out.token.scan.stamp_ns < stale_before_ns:
-                self.dropped_stale += 1
-            else:
-                results.append(self._infer(out.token, out.channels, out.filled))
-        return results
+            out.token.timings_ms["features"] = features_ms
+        return outputs
 
     def _infer(self, pending: _Pending, channels: np.ndarray, filled: int) -> Result:
         """Label one scan; ``filled``: how many of its motion channels were computed."""

@@ -19,11 +19,12 @@ from __future__ import annotations
 import logging
 from collections import Counter
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from time import perf_counter
 from typing import Generic, TypeVar
 
 from motionbev_core.errors import MotionBEVError, PoseError, PoseUnavailable, ScanError
+from motionbev_core.motion import MotionOutput
 from motionbev_core.poses.source import PoseSource
 from motionbev_core.scan import Result, Scan
 from motionbev_core.segmenter import Segmenter
@@ -51,12 +52,14 @@ class StreamEvent:
 
 @dataclass
 class Step:
-    """What one :meth:`StreamRunner.push` did."""
+    """What one :meth:`StreamRunner.push` did (or :meth:`~StreamRunner.prepare`, with the
+    network still to run on ``pending``)."""
 
     scan: Scan | None               # the decoded scan with its pose; None when skipped
     results: list[Result] = field(default_factory=list)
     skipped: StreamEvent | None = None
     restarted: bool = False
+    pending: list[MotionOutput] = field(default_factory=list)  # for StreamRunner.finish
 
 
 def log_event(event: StreamEvent) -> None:
@@ -82,6 +85,11 @@ class StreamRunner(Generic[M]):
     def push(self, item: M, stale_before_ns: int | None = None) -> Step:
         """Decode, pose and segment one input; the results that became complete (those of
         scans stamped before ``stale_before_ns`` are dropped: :meth:`Segmenter.push`)."""
+        return self.finish(self.prepare(item), stale_before_ns)
+
+    def prepare(self, item: M) -> Step:
+        """:meth:`push` up to the network: decode, pose, :meth:`Segmenter.prepare`. A pipeline
+        runs it on one thread and :meth:`finish` on another."""
         self.counts["frames_in"] += 1
         t0 = perf_counter()
         try:
@@ -102,14 +110,19 @@ class StreamRunner(Generic[M]):
         t2 = perf_counter()
         scan.timings_ms.update(decode=(t1 - t0) * 1e3, pose=(t2 - t1) * 1e3)
         resets = seg.resets
-        results = seg.push(scan, stale_before_ns)
+        pending = seg.prepare(scan)
         restarted = seg.resets != resets
         if restarted:
             self.counts[RESTART] += 1
             self.report(StreamEvent(RESTART, "scan stamp went back or jumped by more than "
                                     f"{seg.cfg.motion.max_gap_s} s: motion window restarted, "
                                     f"pose source ({self.poses.name}) reset"))
-        return Step(scan, self._finish(results), restarted=restarted)
+        return Step(scan, restarted=restarted, pending=pending)
+
+    def finish(self, step: Step, stale_before_ns: int | None = None) -> Step:
+        """The network and the gate for a step from :meth:`prepare`: its results filled in."""
+        results = self.segmenter.infer(step.pending, stale_before_ns)
+        return replace(step, results=self._finish(results), pending=[])
 
     def flush(self) -> list[Result]:
         """End of the stream: the results of every scan still in the window."""

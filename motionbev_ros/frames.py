@@ -135,8 +135,9 @@ class MountedPoses:
         return self.odometry.add_msg(msg)
 
     def pose(self, scan: Scan) -> np.ndarray:
-        base_to_sensor = self.extrinsics.base_to_sensor(self.base_frame, scan.frame_id)
-        return self.odometry.pose(scan) @ base_to_sensor
+        # odometry first: it may wait for the message, whose child frame names the base
+        world_to_base = self.odometry.pose(scan)
+        return world_to_base @ self.extrinsics.base_to_sensor(self.base_frame, scan.frame_id)
 
     def reset(self) -> None:
         self.odometry.reset()

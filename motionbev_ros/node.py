@@ -1,8 +1,10 @@
 """motionbev_node: online moving-object segmentation of a PointCloud2 stream.
 
 A thin rclpy adapter over the core's :class:`~motionbev_core.stream.StreamRunner`. Callbacks
-only enqueue; one worker thread pushes each cloud through the runner (decode; pose: odometry
-interpolated at the cloud stamp, or KISS-ICP; Segmenter) and publishes. Every output copies the
+only enqueue; a worker thread prepares each cloud (decode; pose: odometry interpolated at the
+cloud stamp, or KISS-ICP; projection and motion features) and, with ``pipeline`` (the default),
+hands it to a second one that runs the network and the gate and publishes, while the first
+prepares the next cloud. Every output copies the
 header of the scan it labels: in delayed mode that is the scan N-1 frames back, and the last N-1
 scans of a stream are never published (there is no later scan to complete them).
 
@@ -13,11 +15,14 @@ pose_source=odometry); out ``~/labeled``, ``~/moving``, ``~/static`` (PointCloud
 
 from __future__ import annotations
 
+import queue
 import signal
 import sys
 import threading
 import time
 from collections import deque
+from collections.abc import Callable
+from dataclasses import dataclass
 from functools import partial
 from typing import Any
 
@@ -31,6 +36,7 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import Image, PointCloud2
 
+from motionbev_core import allocator
 from motionbev_core.config import grid_coverage
 from motionbev_core.errors import MotionBEVError
 from motionbev_core.io.pointcloud2 import to_scan
@@ -38,7 +44,15 @@ from motionbev_core.outputs import result_clouds
 from motionbev_core.scan import Result
 from motionbev_core.segmenter import Segmenter
 from motionbev_core.stamps import stamp_to_ns
-from motionbev_core.stream import BAD_INPUT, EMPTY_SCAN, NO_POSE, RESTART, StreamEvent, StreamRunner
+from motionbev_core.stream import (
+    BAD_INPUT,
+    EMPTY_SCAN,
+    NO_POSE,
+    RESTART,
+    Step,
+    StreamEvent,
+    StreamRunner,
+)
 from motionbev_ros.cloud_factory import byte_array, rclpy_cloud
 from motionbev_ros.diagnostics import NodeStats, ThrottledLog, diagnostic_array
 from motionbev_ros.frames import (
@@ -97,6 +111,14 @@ class LatestQueue:
             self._cond.notify_all()
 
 
+@dataclass
+class Prepared:
+    """A scan between the two halves of the worker."""
+
+    step: Step          # from StreamRunner.prepare
+    received: float     # time.monotonic() when its cloud was received
+
+
 class MotionBEVNode(Node):
     """Parameters -> Segmenter; subscriptions enqueue; a worker thread segments and publishes.
 
@@ -149,8 +171,13 @@ class MotionBEVNode(Node):
         self.create_timer(p.diagnostics_period_s, self._publish_diagnostics)
         self.add_post_set_parameters_callback(self._on_parameters_set)
 
-        self._worker = threading.Thread(target=self._run, name="motionbev-worker", daemon=True)
-        self._worker.start()
+        self._handoff: queue.Queue[Prepared] = queue.Queue(maxsize=1)
+        if p.pipeline:
+            self._workers = [self._thread("motionbev-prepare", self._take_input, self._hand_over),
+                             self._thread("motionbev-infer", self._take_prepared, self._finish)]
+        else:
+            self._workers = [self._thread("motionbev-worker", self._take_input,
+                                          lambda item: self._finish(self._prepare(*item)))]
         seg = self.segmenter
         self.get_logger().info(
             f"model {seg.model_name} ({seg.cfg.motion.mode}, {seg.delay_frames} frames delay) on "
@@ -217,18 +244,44 @@ class MotionBEVNode(Node):
 
     # --- worker thread ------------------------------------------------------------------------
 
-    def _run(self) -> None:
-        """Process queued scans. An unexpected error fails that scan only (counted in
-        ``errors``, logged); after WORKER_MAX_FAILURES_IN_A_ROW in a row, or on anything that
-        is not an Exception, the worker stops and takes the process down (exit code
-        EXIT_WORKER_FAILED) instead of leaving a node that labels nothing."""
+    def _thread(self, name: str, take: Callable[[], Any | None],
+                process: Callable[[Any], None]) -> threading.Thread:
+        thread = threading.Thread(target=self._run, args=(take, process), name=name, daemon=True)
+        thread.start()
+        return thread
+
+    def _take_input(self) -> tuple[PointCloud2, float] | None:
+        return self._queue.get(timeout=0.1)
+
+    def _take_prepared(self) -> Prepared | None:
+        try:
+            return self._handoff.get(timeout=0.1)
+        except queue.Empty:
+            return None
+
+    def _hand_over(self, item: tuple[PointCloud2, float]) -> None:
+        """Prepare a cloud and wait for the network thread to take it (new clouds meanwhile
+        queue up, oldest dropped: ``queue_depth``)."""
+        prepared = self._prepare(*item)
+        while prepared is not None and not self._stop.is_set():
+            try:
+                self._handoff.put(prepared, timeout=0.1)
+                return
+            except queue.Full:
+                continue
+
+    def _run(self, take: Callable[[], Any | None], process: Callable[[Any], None]) -> None:
+        """Process items from ``take`` (None: nothing yet). An unexpected error fails that scan
+        only (counted in ``errors``, logged); after WORKER_MAX_FAILURES_IN_A_ROW in a row, or
+        on anything that is not an Exception, the worker stops and takes the process down (exit
+        code EXIT_WORKER_FAILED) instead of leaving a node that labels nothing."""
         failures = 0
         while not self._stop.is_set():
-            item = self._queue.get(timeout=0.1)
+            item = take()
             if item is None:
                 continue
             try:
-                self._process(*item)
+                process(item)
                 failures = 0
             except Exception as exc:  # noqa: BLE001 - one failing scan must not stop the node
                 if self._stop.is_set() or not self.context.ok():
@@ -252,32 +305,43 @@ class MotionBEVNode(Node):
         self._publish_diagnostics()
         self.context.try_shutdown()
 
-    def _process(self, msg: PointCloud2, received: float) -> None:
-        seg, p = self.segmenter, self.params
-        stale_before = (self._newest_stamp_ns - int(p.max_label_age_s * 1e9)
-                        if p.max_label_age_s > 0 and self._newest_stamp_ns is not None else None)
-        # (checked again before publishing, against the newest stamp by then)
-        stale, bad_intensity, gated = seg.dropped_stale, seg.bad_intensity, seg.gate_rejected
-        step = self._runner.push(msg, stale_before_ns=stale_before)
-        self.stats.count("gate_rejected", seg.gate_rejected - gated)
-        if seg.dropped_stale != stale:
-            self.stats.count("dropped_stale", seg.dropped_stale - stale)
-            self._log.warn("stale", f"dropped {seg.dropped_stale - stale} label(s) older than "
-                           f"max_label_age_s {p.max_label_age_s} s (the worker is behind)")
+    def _prepare(self, msg: PointCloud2, received: float) -> Prepared | None:
+        """Decode, pose, projection and motion features (and ~/odometry); None when skipped."""
+        seg = self.segmenter
+        bad_intensity = seg.bad_intensity
+        step = self._runner.prepare(msg)
         if seg.bad_intensity != bad_intensity:
             self.stats.count("bad_intensity", seg.bad_intensity - bad_intensity)
             self._log.warn("intensity", f"{seg.bad_intensity - bad_intensity} points with a NaN "
                            "or Inf intensity: fed to the network as 0")
         scan = step.scan
         if scan is None:
-            return
+            return None
         if self._odom_pub is not None and scan.pose is not None:
             self._publish_odometry(scan.pose, msg.header, scan.frame_id)
+        return Prepared(step, received)
+
+    def _finish(self, prepared: Prepared | None) -> None:
+        """Network and gate for the scans a prepared cloud completed; publish their labels."""
+        if prepared is None:
+            return
+        seg, p = self.segmenter, self.params
+        stale_before = (self._newest_stamp_ns - int(p.max_label_age_s * 1e9)
+                        if p.max_label_age_s > 0 and self._newest_stamp_ns is not None else None)
+        # (checked again before publishing, against the newest stamp by then)
+        stale, gated = seg.dropped_stale, seg.gate_rejected
+        step = self._runner.finish(prepared.step, stale_before_ns=stale_before)
+        self.stats.count("gate_rejected", seg.gate_rejected - gated)
+        if seg.dropped_stale != stale:
+            self.stats.count("dropped_stale", seg.dropped_stale - stale)
+            self._log.warn("stale", f"dropped {seg.dropped_stale - stale} label(s) older than "
+                           f"max_label_age_s {p.max_label_age_s} s (the worker is behind)")
+        assert step.scan is not None, "prepared steps hold a scan"
         for result in step.results:
             if self._too_old(result.scan.stamp_ns):  # it aged while the network ran
                 self.stats.count("dropped_stale")
                 continue
-            self._publish(result, scan.stamp_ns, received)
+            self._publish(result, step.scan.stamp_ns, prepared.received)
 
     def _too_old(self, stamp_ns: int) -> bool:
         """Older than max_label_age_s against the newest input stamp (never with 0)."""
@@ -316,12 +380,13 @@ class MotionBEVNode(Node):
     # --- lifecycle ----------------------------------------------------------------------------
 
     def close(self) -> None:
-        """Stop the worker (the scan in progress finishes; queued ones are discarded)."""
+        """Stop the workers (the scans in progress finish; queued ones are discarded)."""
         self._stop.set()
         self._queue.wake()
         if self._odometry is not None:
             self._odometry.close()
-        self._worker.join(WORKER_JOIN_S)
+        for worker in self._workers:
+            worker.join(WORKER_JOIN_S)
 
 
 def motion_image_msg(image: np.ndarray, header: Any) -> Image:
@@ -342,6 +407,7 @@ def main(args: list[str] | None = None) -> int:
     1 when the worker could not go on (for respawn / systemd to restart the node), 2 with one
     line on stderr when the parameters or the model are unusable."""
     failed = False
+    allocator.tune()
     try:
         try:
             rclpy.init(args=args)

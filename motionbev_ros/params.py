@@ -124,6 +124,10 @@ class NodeParams:
     gate_min_share: float = _schema_param(
         "gate.min_share", "share of a moving cluster's BEV cells that must lie near a motion "
         "residual for the cluster to stay moving", bounds=(0.0, 1.0))
+    pipeline: bool = _param(
+        True, "two worker threads: the network and publishing of one scan overlap the decode, "
+        "pose and motion features of the next (labels are the same; more scans a second on "
+        "2 cores)")
     queue_depth: int = _param(
         1, "scans waiting for the worker; when full the oldest is dropped (newest wins)",
         bounds=(1, 100))

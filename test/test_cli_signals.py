@@ -36,18 +36,13 @@ def _wait_for_tmp(proc, folder, timeout_s=120.0):
         time.sleep(0.05)
 
 
-# The double SIGINT had two failures. One is fixed: a Ctrl-C landing inside tempfile.mkdtemp left
+# The double SIGINT had two failures, both fixed: a Ctrl-C landing inside tempfile.mkdtemp left
 # the hidden folder behind (test_bag_writer.py::test_ctrl_c_inside_the_temporary_folders_mkdir_
-# leaves_nothing). Still open: rarely (1 of 3 whole-suite runs this session, 0 of 8 single runs)
-# the process dies of the first SIGINT with the default action (exit -2, empty stderr), although
-# the C-level SIGINT handler is Python's after numba, torch, KISS-ICP and the warm-up (checked
-# with sigaction). Not traced.
-_DOUBLE_SIGINT_FLAKE = pytest.mark.xfail(strict=False, reason="open bug: SIGINT sometimes kills -2")
+# leaves_nothing), and one landing while rosbags compiled its deserialisers (exec of source text)
+# made `python -m` kill itself with SIGINT on exit: -2 and nothing printed (test_stop_state.py).
 
 
-@pytest.mark.parametrize("signals", [(signal.SIGTERM,),
-                                     pytest.param((signal.SIGINT, signal.SIGINT),
-                                                  marks=_DOUBLE_SIGINT_FLAKE)],
+@pytest.mark.parametrize("signals", [(signal.SIGTERM,), (signal.SIGINT, signal.SIGINT)],
                          ids=["sigterm", "double-sigint"])
 def test_signal_leaves_nothing_and_no_traceback(long_bag, tmp_path, signals):
     out = tmp_path / "out"

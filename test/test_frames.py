@@ -56,3 +56,21 @@ def test_a_given_lidar_to_base_or_equal_frames_warn_nothing():
     ext2.base_to_sensor("", "velodyne")
     assert warnings == [] and warnings2 == []
 
+
+
+def test_a_scan_that_waits_for_the_first_odometry_uses_that_messages_base_frame():
+    """The first cloud can arrive before any odometry: its pose waits for the message, and the
+    extrinsic must then be looked up for the message's child frame, not for "no frame yet"
+    (that gave the lidar_to_base fallback while TF had the right transform)."""
+    from motionbev_core.scan import Scan
+    from motionbev_ros.frames import MountedPoses
+
+    class FirstMessageArrivesDuringTheWait:
+        def pose(self, scan: Scan) -> np.ndarray:
+            mounted.base_frame = "base_link"   # what add_msg does when the message comes
+            return np.eye(4)
+
+    ext, _ = _extrinsics(Tf({("base_link", "lidar"): MOUNT}), given=True)
+    mounted = MountedPoses(FirstMessageArrivesDuringTheWait(), ext)  # type: ignore[arg-type]
+    scan = Scan(xyz=np.zeros((1, 3), np.float32), stamp_ns=1, frame_id="lidar")
+    np.testing.assert_array_equal(mounted.pose(scan), MOUNT)

@@ -201,13 +201,13 @@ def test_trained_model_finds_the_moving_box(models):
 def _recording_push(node) -> list:
     """Record the scans the node hands to its Segmenter."""
     pushed = []
-    push = node.segmenter.push
+    prepare = node.segmenter.prepare
 
-    def record(scan, stale_before_ns=None):
+    def record(scan):
         pushed.append(scan)
-        return push(scan, stale_before_ns)
+        return prepare(scan)
 
-    node.segmenter.push = record
+    node.segmenter.prepare = record
     return pushed
 
 

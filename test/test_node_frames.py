@@ -64,13 +64,13 @@ def _drive(tiny_model, node_kwargs=None, frames: int = FRAMES, odometry: bool = 
     node = InProcessNode(domain, node_kwargs, mode="no_delay",
                          model_path=str(tiny_model("no_delay")), **LOSSLESS, **params)
     pushed = []
-    push = node.node.segmenter.push
+    prepare = node.node.segmenter.prepare
 
-    def record(scan, *args, **kwargs):
+    def record(scan):
         pushed.append(scan)
-        return push(scan, *args, **kwargs)
+        return prepare(scan)
 
-    node.node.segmenter.push = record
+    node.node.segmenter.prepare = record
     part = Participant(domain)
     try:
         part.subscribe(PointCloud2, LABELED)

@@ -121,16 +121,21 @@ import sys
 from motionbev_ros import node
 def broken(self, *args):
     raise RuntimeError("injected: every scan fails")
-node.MotionBEVNode._process = broken
+setattr(node.MotionBEVNode, sys.argv.pop(1), broken)
 sys.exit(node.main(sys.argv[1:]))
 """
 
 
-def test_worker_that_cannot_go_on_exits_non_zero(models):
+@pytest.mark.parametrize(("stage", "pipeline"), [("_prepare", True), ("_finish", True),
+                                                 ("_finish", False)],
+                         ids=["prepare-thread", "network-thread", "one-worker"])
+def test_worker_that_cannot_go_on_exits_non_zero(models, stage, pipeline):
     """The worker once died while the process stayed up, so no supervisor restarted it."""
     domain = free_domain_id()
-    params = {"mode": "no_delay", "model_path": models["no_delay"], **LOSSLESS}
-    proc = subprocess.Popen([sys.executable, "-c", WORKER_CANNOT_GO_ON, *ros_args(params)],
+    params = {"mode": "no_delay", "model_path": models["no_delay"], "pipeline": pipeline,
+              **LOSSLESS}
+    proc = subprocess.Popen([sys.executable, "-c", WORKER_CANNOT_GO_ON, stage,
+                             *ros_args(params)],
                             env=node_env(domain), stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                             text=True)
     part = Participant(domain)

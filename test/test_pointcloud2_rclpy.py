@@ -66,3 +66,14 @@ def test_serialized_messages_round_trip_and_agree_across_libraries():
                 deserialize_message(bag_cdr, PointCloud2)):
         assert stamp_to_ns(msg.header.stamp) == STAMP_NS and msg.is_dense == bag_msg.is_dense
         assert_round_trip(cloud, decode(msg), label, prob)
+
+
+def test_the_factorys_buffer_becomes_the_message_data_without_a_copy():
+    from motionbev_ros.cloud_factory import array_bytes, byte_array
+
+    view = array_bytes(12)
+    view[:] = np.arange(12, dtype=np.uint8)
+    assert byte_array(view) is view.base.obj            # handed over, not copied
+    part = byte_array(view[4:])                          # a partial view is copied
+    assert part is not view.base.obj and list(part) == list(range(4, 12))
+    assert list(byte_array(np.arange(3, dtype=np.uint8))) == [0, 1, 2]

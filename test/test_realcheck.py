@@ -84,13 +84,13 @@ def test_kitti_tool_takes_kiss_icp_poses():
 
     seg = baseline_segmenter(load_preset("hdl64"))
     poses: list[np.ndarray] = []
-    push = seg.push
+    prepare = seg.prepare
 
-    def record(scan, stale_before_ns=None):
+    def record(scan):
         poses.append(scan.pose)
-        return push(scan, stale_before_ns)
+        return prepare(scan)
 
-    seg.push = record
+    seg.prepare = record
     seq = KittiSequence(seq_dir)
     segment_sequence(seq, seg, poses=kitti_pose_source("kiss-icp"))
     steps = np.linalg.norm(np.diff([p[:3, 3] for p in poses], axis=0), axis=1)

@@ -160,9 +160,34 @@ def test_bad_and_empty_inputs_are_skipped_and_the_stream_goes_on():
 def test_segmenter_errors_are_not_swallowed(monkeypatch):
     runner, _ = _runner("no_delay", ScriptedPoses())
 
-    def broken(scan, stale_before_ns=None):
+    def broken(*args, **kwargs):
         raise RuntimeError("boom")
 
-    monkeypatch.setattr(runner.segmenter, "push", broken)
-    with pytest.raises(RuntimeError, match="boom"):
-        runner.push(0)
+    for stage in ("prepare", "infer"):  # either half of Segmenter.push
+        with monkeypatch.context() as patch:
+            patch.setattr(runner.segmenter, stage, broken)
+            with pytest.raises(RuntimeError, match="boom"):
+                runner.push(0)
+
+
+@pytest.mark.parametrize("mode", ["delayed", "no_delay"])
+def test_prepare_ahead_of_finish_labels_like_push(mode):
+    """A pipeline prepares scan k + 1 before it finishes scan k: same labels as push."""
+    def run(pipelined: bool) -> list[np.ndarray]:
+        cfg = MotionBEVConfig().with_overrides(motion={"mode": mode})
+        runner = StreamRunner(Segmenter(cfg), GroundTruthPoses(), _fresh)
+        if not pipelined:
+            steps = [runner.push(k) for k in range(len(FRAMES))]
+        else:
+            prepared = [runner.prepare(0)]
+            steps = []
+            for k in range(1, len(FRAMES) + 1):
+                if k < len(FRAMES):
+                    prepared.append(runner.prepare(k))
+                steps.append(runner.finish(prepared.pop(0)))
+        results = [r for step in steps for r in step.results] + runner.flush()
+        assert [r.scan.stamp_ns for r in results] == STAMPS
+        return [np.stack([r.label, np.nan_to_num(r.moving_prob, nan=-1)]) for r in results]
+
+    for a, b in zip(run(False), run(True), strict=True):
+        np.testing.assert_array_equal(a, b)

@@ -9,6 +9,7 @@ from typing import TYPE_CHECKING, Annotated, Literal
 
 import typer
 
+from motionbev_core import allocator
 from motionbev_core.cli import bags as cli_bags
 from motionbev_core.cli import realcheck as cli_realcheck
 from motionbev_core.cli import render as cli_render
@@ -186,8 +187,8 @@ def train(config: Annotated[Path, typer.Argument(help="training config YAML")],
 
 @app.command()
 def export(out_model: Path,
-           arch: Annotated[ArchName, typer.Option(help="network architecture")] =
-           "motionbev-lite",
+           arch: Annotated[ArchName, typer.Option(help="network architecture (the bundled "
+                                                  "models' by default)")] = "motionbev-rt",
            weights: Annotated[Path | None, typer.Option(
                help="training checkpoint (best.pt / last.pt); omitted: untrained weights")] =
            None,
@@ -294,6 +295,7 @@ def main() -> None:
     """Entry point of the ``motionbev`` console script. SIGTERM stops a command as Ctrl-C does
     (clean-up runs, nothing partial is left); the exit code is then 128 + the signal."""
     stopped = signals.install()
+    allocator.tune()
     try:
         app()
     except (SystemExit, KeyboardInterrupt):

@@ -38,9 +38,17 @@ class StopState:
     def exit(self) -> None:
         """Exit with :attr:`exit_code`, ignoring further stop signals: interpreter shutdown puts
         Python's handlers back to the default action, so a late second Ctrl-C would otherwise
-        kill the process on its way out."""
+        kill the process on its way out.
+
+        A KeyboardInterrupt that left an ``exec`` of source text (rosbags compiles its message
+        (de)serialisers that way, on first use) makes CPython remember an "unhandled" Ctrl-C,
+        even when it was caught afterwards: ``python -m`` then ends by killing itself with
+        SIGINT, with nothing printed, instead of exiting with our code. CPython clears that
+        flag at the start of every such ``exec``, which is what the empty one below is for.
+        """
         for sig in STOP_SIGNALS:
             signal.signal(sig, signal.SIG_IGN)
+        exec("")  # noqa: S102 - clears CPython's unhandled-KeyboardInterrupt flag (see above)
         sys.exit(self.exit_code)
 
 

@@ -68,13 +68,17 @@ class CloudFactory(Protocol):
 
     ``header`` is the input header (duck-typed: ``stamp`` and ``frame_id``; the factory makes its
     own copy in its library's types). ``data`` is a contiguous uint8 array of ``row_step * height``
-    bytes.
+    bytes; one from :meth:`buffer` becomes the message's data without a copy.
     """
 
     def __call__(
         self, *, header: Any, height: int, width: int, fields: list[FieldSpec],
         is_bigendian: bool, point_step: int, row_step: int, data: np.ndarray, is_dense: bool,
     ) -> Any: ...
+
+    def buffer(self, nbytes: int) -> np.ndarray:
+        """A zeroed, writable uint8 [nbytes] array that :meth:`__call__` takes as is."""
+        ...
 
 
 def field_specs(msg: Any) -> list[FieldSpec]:
@@ -202,15 +206,18 @@ def encode(
     header: Any,
     msg_factory: CloudFactory,
     shape: tuple[int, int] | None = None,
+    is_dense: bool | None = None,
 ) -> Any:
     """Build a little-endian PointCloud2 from ``records`` plus ``extra`` fields: unorganised
     (height 1), or ``shape`` = (height, width) for an organised cloud (rows row-major).
+    The points are written once, straight into the factory's :meth:`~CloudFactory.buffer`.
 
     Every input field keeps its input offset (padding bytes are copied too); each extra field
     is appended after the input point_step at the next offset aligned to its element size
     (e.g. ``label`` uint8 at point_step, ``moving_prob`` float32 at the next multiple of 4), and
-    the output point_step is rounded up to the largest extra alignment. ``is_dense`` is True iff
-    every x, y, z is finite. ``extra`` arrays have shape [N] or [N, count].
+    the output point_step is rounded up to the largest extra alignment. ``is_dense``: whether
+    every x, y, z is finite (computed when not given). ``extra`` arrays have shape [N] or
+    [N, count].
     """
     records = np.asarray(records)
     if records.dtype.names is None or records.ndim != 1:
@@ -238,10 +245,13 @@ def encode(
     height, width = (1, n) if shape is None else shape
     if height * width != n:
         raise CloudFormatError(f"shape {shape} does not hold {n} points")
-    out = np.zeros(n, dtype=cloud_dtype(out_fields, point_step, is_bigendian=False))
+    data = msg_factory.buffer(n * point_step)
+    out = data.view(cloud_dtype(out_fields, point_step, is_bigendian=False))
     _copy_records(records, out)
     for name, arr in arrays.items():
         out[name] = arr
+    if is_dense is None:
+        is_dense = bool(np.isfinite(xyz_of(out)).all())
     return msg_factory(
         header=header,
         height=height,
@@ -250,49 +260,65 @@ def encode(
         is_bigendian=False,
         point_step=point_step,
         row_step=point_step * width,
-        data=out.view(np.uint8).reshape(-1) if n else np.zeros(0, dtype=np.uint8),
-        is_dense=bool(np.isfinite(xyz_of(out)).all()),
+        data=data,
+        is_dense=is_dense,
     )
 
 
-def message_factory(cloud_cls: Any, field_cls: Any, header_cls: Any, time_cls: Any,
-                    data_type: Callable[[np.ndarray], Any] = np.asarray) -> CloudFactory:
+def zeroed_bytes(nbytes: int) -> np.ndarray:
+    """The default :meth:`CloudFactory.buffer`: a numpy uint8 array."""
+    return np.zeros(nbytes, dtype=np.uint8)
+
+
+class MessageFactory:
     """A :class:`CloudFactory` for any PointCloud2 message classes (rclpy or rosbags).
 
-    ``data_type`` turns the uint8 buffer into what the class's ``data`` field wants. A ROS 1
-    header's ``seq`` is copied when the header class has one.
+    ``cloud_cls`` is called with every field as a keyword; ``data_type`` turns the uint8 array
+    into what its ``data`` field wants, and ``buffer`` allocates arrays it takes without a copy.
+    A ROS 1 header's ``seq`` is copied when the header class has one.
     """
-    fields_of = getattr(header_cls, "__dataclass_fields__", None) or {}
-    has_seq = "seq" in fields_of
 
-    def make(*, header: Any, height: int, width: int, fields: list[FieldSpec],
-             is_bigendian: bool, point_step: int, row_step: int, data: np.ndarray,
-             is_dense: bool) -> Any:
+    def __init__(self, cloud_cls: Callable[..., Any], field_cls: Any, header_cls: Any,
+                 time_cls: Any, data_type: Callable[[np.ndarray], Any] = np.asarray,
+                 buffer: Callable[[int], np.ndarray] = zeroed_bytes) -> None:
+        self.cloud_cls, self.field_cls, self.header_cls, self.time_cls = (
+            cloud_cls, field_cls, header_cls, time_cls)
+        self.data_type = data_type
+        self._buffer = buffer
+        fields_of = getattr(header_cls, "__dataclass_fields__", None) or {}
+        self._has_seq = "seq" in fields_of
+
+    def __call__(self, *, header: Any, height: int, width: int, fields: list[FieldSpec],
+                 is_bigendian: bool, point_step: int, row_step: int, data: np.ndarray,
+                 is_dense: bool) -> Any:
         sec, nanosec = split_stamp(stamp_to_ns(header.stamp))
-        head = {"stamp": time_cls(sec=sec, nanosec=nanosec), "frame_id": str(header.frame_id)}
-        if has_seq:
+        head = {"stamp": self.time_cls(sec=sec, nanosec=nanosec),
+                "frame_id": str(header.frame_id)}
+        if self._has_seq:
             head["seq"] = int(getattr(header, "seq", 0))
-        return cloud_cls(
-            header=header_cls(**head),
+        return self.cloud_cls(
+            header=self.header_cls(**head),
             height=height,
             width=width,
-            fields=[field_cls(name=f.name, offset=f.offset, datatype=f.datatype, count=f.count)
-                    for f in fields],
+            fields=[self.field_cls(name=f.name, offset=f.offset, datatype=f.datatype,
+                                   count=f.count) for f in fields],
             is_bigendian=is_bigendian,
             point_step=point_step,
             row_step=row_step,
-            data=data_type(data),
+            data=self.data_type(data),
             is_dense=is_dense,
         )
 
-    return make
+    def buffer(self, nbytes: int) -> np.ndarray:
+        """A zeroed, writable uint8 [nbytes] array that :meth:`__call__` takes as is."""
+        return self._buffer(nbytes)
 
 
 def rosbags_factory(typestore: Any) -> CloudFactory:
     """A :class:`CloudFactory` building PointCloud2 dataclasses of a rosbags typestore
     (ROS 2 and ROS 1 stores)."""
     types = typestore.types
-    return message_factory(types["sensor_msgs/msg/PointCloud2"],
+    return MessageFactory(types["sensor_msgs/msg/PointCloud2"],
                            types["sensor_msgs/msg/PointField"], types["std_msgs/msg/Header"],
                            types["builtin_interfaces/msg/Time"])
 
@@ -406,5 +432,6 @@ def _copy_records(records: np.ndarray, out: np.ndarray) -> None:
 def take_records(records: np.ndarray, idx: np.ndarray) -> np.ndarray:
     """``records[idx]`` with the padding bytes too (numpy's own fancy indexing of a structured
     array with gaps leaves them uninitialised, which would leak into the output cloud)."""
-    rows = np.ascontiguousarray(records).view(np.uint8).reshape(len(records), records.itemsize)
-    return rows[idx].reshape(-1).view(records.dtype)
+    # whole rows as one opaque item each: numpy copies them 5x faster than [N, itemsize] bytes
+    rows = np.ascontiguousarray(records).view(np.uint8).reshape(-1).view(f"V{records.itemsize}")
+    return rows[idx].view(records.dtype)

@@ -45,9 +45,10 @@ class DataConfig(_Strict):
 
 
 class ArchSpec(_Strict):
-    """An architecture preset plus field overrides (see ``model.arch.ArchConfig``)."""
+    """An architecture preset plus field overrides (see ``model.arch.ArchConfig``); the bundled
+    models' by default."""
 
-    preset: str = "motionbev-lite"
+    preset: str = "motionbev-rt"
     overrides: dict[str, Any] = {}
 
 
@@ -118,6 +119,10 @@ class TrainConfig(_Strict):
     num_threads: int = Field(2, ge=1)
     device: Literal["auto", "cpu", "cuda"] = "auto"
     sync_batchnorm: bool = False
+    # Before each validation (so also in the best checkpoint and the exported model), recompute
+    # the BatchNorm statistics as the plain average over this many training batches
+    # (training.bnstats); 0: keep the running averages of training.
+    bn_recalibration_batches: int = Field(0, ge=0)
     log_every: int = Field(10, ge=1)
     # Stop once the run's training time passes this (s): the epoch under way ends early, is
     # validated and checkpointed, and the best weights are exported as usual.

@@ -38,6 +38,7 @@ from motionbev_core.model.arch import ArchConfig
 from motionbev_core.model.modelfile import export_model
 from motionbev_core.model.network import MotionBEVNet
 from motionbev_core.scan import LABEL_UNKNOWN
+from motionbev_core.training.bnstats import recalibrate_batchnorm
 from motionbev_core.training.checkpoint import (
     TrainState,
     git_commit,
@@ -271,6 +272,9 @@ class _Run:
                 if self._out_of_time(state, start):
                     break
             bar.remove_task(task)
+            if cfg.bn_recalibration_batches:
+                recalibrate_batchnorm(net, self._recalibration_batches(dataset, epoch),
+                                      ctx.device)
             val_iou = validate(net, val_loader, ctx.device, ctx) if val_frames else None
             state.epoch = epoch + 1
             state.elapsed_s += time.perf_counter() - start
@@ -278,6 +282,16 @@ class _Run:
             if self._out_of_time(state, time.perf_counter()):
                 self._say(f"stopping after {state.elapsed_s:.0f} s (stop_after_s)")
                 break
+
+    def _recalibration_batches(self, dataset: MosDataset, epoch: int) -> DataLoader:
+        """``bn_recalibration_batches`` batches of training scans (augmented as in training),
+        a different seeded draw each epoch; every rank draws the same (their statistics are
+        not synchronised, so each computes the whole average)."""
+        cfg = self.cfg
+        n = min(len(dataset), cfg.bn_recalibration_batches * cfg.batch_size)
+        picks = np.random.default_rng([cfg.seed, epoch, 1]).choice(len(dataset), n,
+                                                                     replace=False)
+        return _loader(Subset(dataset, picks.tolist()), cfg)
 
     def _out_of_time(self, state: TrainState, start: float) -> bool:
         """Whether the training time (this epoch's so far included) passed ``stop_after_s``;

@@ -1,0 +1,32 @@
+"""The exit code after a stop signal is ours (128 + signal) even when the KeyboardInterrupt passed
+through exec'd source text, as rosbags' lazily compiled (de)serialisers are."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parents[1]
+
+PROBE = '''
+from motionbev_core.cli import signals
+stopped = signals.install()
+try:
+    exec("import os, signal, time\\nos.kill(os.getpid(), signal.SIGINT)\\ntime.sleep(30)")
+except KeyboardInterrupt:
+    pass
+stopped.exit()
+'''
+
+
+def test_ctrl_c_inside_exec_source_still_exits_130(tmp_path):
+    (tmp_path / "stop_probe.py").write_text(PROBE)
+    path = os.pathsep.join([str(REPO), os.environ.get("PYTHONPATH", "")])
+    env = dict(os.environ, PYTHONPATH=path)
+    # run as `python -m`, like the tests run the CLI: CPython's flag acts on that path
+    proc = subprocess.run([sys.executable, "-m", "stop_probe"], cwd=tmp_path, env=env,
+                          capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 130, (proc.returncode, proc.stderr)  # was -2: killed by SIGINT
+    assert proc.stderr == ""
