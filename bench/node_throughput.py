@@ -16,7 +16,10 @@ started as the tests start it (the console script next to this interpreter, else
 - latency: receipt of a labelled cloud - publish of the scan that completed it (for no_delay
   that scan itself, for delayed the one N-1 scans later), p50 / p90 / max;
 - label age: receipt - stamp of the labelled scan, p50;
-- the node's CPU (percent of one core, over the stream) and peak RSS (VmHWM).
+- the node's CPU (percent of one core, over the stream) and peak RSS (VmHWM);
+- the node's own stage timings (decode, pose, preprocess, features, network, gate, publish,
+  total: the ``*_ms`` means of its ``/diagnostics`` periods during the stream, median over the
+  periods).
 """
 
 from __future__ import annotations
@@ -55,6 +58,7 @@ from motionbev_ros.cloud_factory import rclpy_cloud  # noqa: E402
 from motionbev_ros.spin import spin_in_thread  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[1]
+STAGES = ("decode", "pose", "preprocess", "features", "network", "gate", "publish", "total")
 NODE = "/motionbev"
 QOS = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
 RECORD = np.dtype({"names": ["x", "y", "z", "intensity", "ring", "time"],
@@ -79,6 +83,7 @@ class ModeResult:
     age_ms: list[float] = field(default_factory=list)
     cpu_percent: float = 0.0
     rss_peak_mb: float = 0.0
+    stage_ms: dict[str, float] = field(default_factory=dict)
 
     @property
     def dropped(self) -> int:
@@ -161,6 +166,7 @@ class Bench:
         self.odom_pub = self.node.create_publisher(Odometry, "odom", QOS)
         self.received: list[tuple[int, int]] = []    # (labelled stamp ns, receipt ns)
         self.dropped_queue = 0
+        self.stage_ms: dict[str, list[float]] = {}   # the node's per-period stage means
         self._lock = threading.Lock()
         self.labeled_sub = self.node.create_subscription(PointCloud2, f"{NODE}/labeled",
                                                          self._on_labeled, QOS)
@@ -180,6 +186,10 @@ class Bench:
                 values = {kv.key: kv.value for kv in status.values}
                 if "dropped_queue" in values:
                     self.dropped_queue = int(values["dropped_queue"])
+                with self._lock:
+                    for key, value in values.items():
+                        if key.endswith("_ms") and not key.startswith("latency"):
+                            self.stage_ms.setdefault(key[:-3], []).append(float(value))
 
     def wait_connected(self, node: subprocess.Popen, timeout: float = 60.0) -> None:
         deadline = time.monotonic() + timeout
@@ -229,6 +239,8 @@ def run_mode(mode: str, frames: list[Frame], msgs: list[PointCloud2], args: argp
         time.sleep(args.settle)
         count = int(round(args.duration * args.rate))
         order = ping_pong(len(frames), count)
+        with bench._lock:
+            bench.stage_ms.clear()  # the warm-up's periods
         cpu0, t_start = proc_cpu_s(node.pid), time.monotonic_ns()
         published: dict[int, int] = {}       # stamp -> publish index
         publish_ns: list[int] = []
@@ -245,6 +257,7 @@ def run_mode(mode: str, frames: list[Frame], msgs: list[PointCloud2], args: argp
         result.expected = count - delay
         with bench._lock:
             received = list(bench.received)
+            result.stage_ms = {k: float(np.median(v)) for k, v in bench.stage_ms.items()}
         for stamp, receipt in received:
             k = published.get(stamp)
             if k is None:
@@ -313,6 +326,12 @@ def main() -> None:
               f"{percentile(r.latency_ms, 50):.0f} / {percentile(r.latency_ms, 90):.0f} / "
               f"{max(r.latency_ms, default=float('nan')):.0f} | {percentile(r.age_ms, 50):.0f} | "
               f"{r.cpu_percent:.0f} | {r.rss_peak_mb:.0f} |")
+    stages = [k for k in STAGES if any(k in r.stage_ms for r in results)]
+    print(f"\nnode stages, ms (mean per /diagnostics period, median over the stream)\n"
+          f"| mode | {' | '.join(stages)} |\n|---|{'---|' * len(stages)}")
+    for r in results:
+        print(f"| {r.mode} | " + " | ".join(f"{r.stage_ms.get(k, float('nan')):.1f}"
+                                            for k in stages) + " |")
     print("\nsummary: " + "; ".join(
         f"{r.mode} {r.labelled}/{r.expected} labelled, {r.dropped} dropped, latency p50 "
         f"{percentile(r.latency_ms, 50):.0f} ms" for r in results))

@@ -34,7 +34,7 @@
     device: cpu                     # cpu | cuda | auto                              (model.device)
     evidence_gate: true             # moving clusters need motion residual (gate.enabled)
     gate_min_share: 0.35            # of their cells near a residual         (gate.min_share)
-    num_threads: 2                  # torch threads = cores the node has alone; 1 if shared (model.num_threads)
+    num_threads: 1                  # torch threads; 1 with pipeline on 2 cores, else the free cores (model.num_threads)
 
     # --- outputs (read-only unless marked) ---
     output_depth: 10                # reliable, keep last N

@@ -114,10 +114,11 @@ class NodeParams:
     model_path: str = _schema_param(
         "model.path", "TorchScript model file; empty: the bundled default for the mode")
     device: str = _schema_param("model.device", "torch device")
-    num_threads: int = _schema_param(
-        "model.num_threads", "torch CPU threads of the worker (the node adds one DDS executor "
-        "thread, mostly waiting): the cores the node has to itself, 2 on a 2-core machine; 1 "
-        "when other busy processes share the cores", bounds=(1, 256))
+    num_threads: int = _param(
+        1, "torch CPU threads of the network (and, at 2 or more, the motion features' two "
+        "threads): with pipeline each of the two worker threads keeps a core busy, so 1 on a "
+        "2-core machine (measured best); without pipeline, the cores the node has to itself",
+        config="model.num_threads", bounds=(1, 256))
     evidence_gate: bool = _schema_param(
         "gate.enabled", "motion-evidence gate: a predicted-moving cluster with too little motion "
         "residual (shape alone) is labelled static")

@@ -229,13 +229,13 @@ def test_failure_midway_leaves_no_output(tmp_path, frames, model_files, monkeypa
     src = make_bag(tmp_path, "mcap", frames[:4])
     calls = []
 
-    def broken(self, scan, stale_before_ns=None):
+    def broken(self, scan):
         calls.append(scan)
         if len(calls) == 2:
             raise RuntimeError("boom")
         return []
 
-    monkeypatch.setattr(Segmenter, "push", broken)
+    monkeypatch.setattr(Segmenter, "prepare", broken)
     with pytest.raises(RuntimeError, match="boom"):
         _job(src, tmp_path / "out", model_files).run()
     assert sorted(p.name for p in tmp_path.iterdir()) == ["in"]

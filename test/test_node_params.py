@@ -38,11 +38,17 @@ def _mapped() -> dict[str, str]:
             if f.metadata["config"]}
 
 
+# Node defaults that differ from the core schema's, on purpose: with its two worker threads the
+# node does best with one torch thread on 2 cores (README, Numbers); the offline tools run one
+# thread of work and keep the schema's 2.
+NODE_DEFAULTS = {"num_threads": 1}
+
+
 def test_every_mapped_parameter_is_a_schema_field_with_its_default_and_choices():
     schema_defaults = MotionBEVConfig().to_dict()
     for name, path in _mapped().items():
         section, key = path.split(".")
-        default = schema_defaults[section][key]
+        default = NODE_DEFAULTS.get(name, schema_defaults[section][key])
         assert P.default_of(name) == ("" if default is None else default), name
         annotation = P.schema_field(path).annotation
         if typing.get_origin(annotation) is typing.Literal:

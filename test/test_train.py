@@ -47,7 +47,7 @@ def tiny_config(train_dirs: list[Path], val_dirs: list[Path], **extra) -> dict:
 
 
 def load_train_config_default():
-    """A config with the hdl64 runtime and the default (lite) architecture."""
+    """A config with the hdl64 runtime and the default architecture."""
     return train_config_from_dict({"data": {"train": ["x"]}, "runtime": {"preset": "hdl64"}},
                                   Path("/tmp"))
 
@@ -398,6 +398,27 @@ def test_stop_after_s_ends_the_run_early_and_still_exports(street_seq, tmp_path)
     summary = train(cfg_path, progress=False)
     assert summary.epochs == 1 and summary.iterations == 1
     assert summary.model_path.is_file() and summary.best_val_iou is not None
+
+
+def test_bn_recalibration_averages_the_statistics_before_validation(street_seq, tmp_path):
+    """With bn_recalibration_batches the checkpointed BatchNorm statistics are the plain average
+    over that many training batches, not the running average of the training steps."""
+    from motionbev_core.training.checkpoint import load_checkpoint
+
+    def run(name: str, batches: int) -> dict:
+        cfg = tiny_config([street_seq], [street_seq], epochs=1, bn_recalibration_batches=batches)
+        cfg["output_dir"] = str(tmp_path / name)
+        path = tmp_path / f"{name}.yaml"
+        path.write_text(yaml.safe_dump(cfg))
+        summary = train(path, progress=False)
+        return load_checkpoint(summary.output_dir / "best.pt", {})["model"]
+
+    plain, averaged = run("plain", 0), run("averaged", 3)
+    tracked = [k for k in plain if k.endswith("num_batches_tracked")]
+    assert tracked and all(int(averaged[k]) == 3 for k in tracked)   # counted from the reset
+    assert all(int(plain[k]) == 10 for k in tracked)                 # one per training step
+    means = [k for k in plain if k.endswith("running_mean")]
+    assert any(not torch.equal(plain[k], averaged[k]) for k in means)
 
 
 def test_init_from_starts_a_new_run_from_a_checkpoints_weights(street_seq, tmp_path):

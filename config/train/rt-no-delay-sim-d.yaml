@@ -1,6 +1,8 @@
 # Stage d of the bundled no_delay model (motionbev-rt-no-delay.pt): stage c (rt-no-delay-sim-c.yaml, its
 # best.pt) trained on at a lower learning rate that decays faster (0.002, x0.93 an epoch): stage
 # c's validation IoU swung by up to 20 points from one epoch to the next at lr 0.004-0.005.
+# 15 epochs (the run was stopped there to start stage e; its val IoU swung with the
+# BatchNorm statistics, which stage e recomputes).
 # Run from the repo root after stage c:  motionbev train config/train/rt-no-delay-sim-d.yaml
 # (add --resume to continue). Relative paths are relative to this file.
 data:
@@ -48,10 +50,9 @@ optim: {lr: 0.002, momentum: 0.9, weight_decay: 1.0e-4, warmup_iterations: 10, g
 augment: {rotate: true, flip_x: true, flip_y: true, translate_std_m: [0.2, 0.2, 0.1],
           blank_motion: 0.1, blank_sector: 0.4, blank_sector_deg: [30.0, 180.0]}
 loss: {ce_weight: 1.0, lovasz_weight: 1.0, class_weights: inverse_sqrt}
-epochs: 200
+epochs: 15
 batch_size: 2
 num_threads: 1
 seed: 3
-stop_after_s: 4200
 output_dir: ../../out/train2/rt-no-delay-d
 export_name: motionbev-rt-no-delay.pt
