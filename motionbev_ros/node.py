@@ -120,7 +120,7 @@ class Prepared:
 
 
 class MotionBEVNode(Node):
-    """Parameters -> Segmenter; subscriptions enqueue; a worker thread segments and publishes.
+    """Parameters -> Segmenter; subscriptions enqueue; worker threads segment and publish.
 
     Raises ConfigError / ModelConfigError / rclpy ParameterException at construction when the
     parameters or the model are unusable.
@@ -242,7 +242,7 @@ class MotionBEVNode(Node):
             report, name=f"{self.get_fully_qualified_name()}: segmentation",
             hardware_id=str(seg.device), info=info, stamp=self.get_clock().now().to_msg()))
 
-    # --- worker thread ------------------------------------------------------------------------
+    # --- worker threads -----------------------------------------------------------------------
 
     def _thread(self, name: str, take: Callable[[], Any | None],
                 process: Callable[[Any], None]) -> threading.Thread:
