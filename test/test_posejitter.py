@@ -51,7 +51,8 @@ def test_a_copy_links_scans_and_labels_and_only_the_poses_differ(tmp_path, capsy
     first = (tmp_path / "out" / "sequences" / "00" / "poses.txt").read_text()
     main([str(tmp_path / "src"), str(tmp_path / "out"), "--seed", "2"])   # kept, not redone
     assert (tmp_path / "out" / "sequences" / "00" / "poses.txt").read_text() == first
-    assert capsys.readouterr().out.count("00") == 1
+    # one line, for the first run (the tmp path itself may hold "00": count lines, not names)
+    assert capsys.readouterr().out.splitlines() == [str(tmp_path / "out" / "sequences" / "00")]
     with pytest.raises(FileNotFoundError):
         jitter_sequence(tmp_path / "missing", tmp_path / "x", PoseJitter(), seed=0)
     assert not list(tmp_path.glob(".x*")) and not (tmp_path / "x").exists()
