@@ -3,9 +3,10 @@
 By default glibc serves every block above its mmap threshold (128 KiB, then adapting) with a
 fresh ``mmap`` and trims freed heap memory back to the kernel, so each scan's buffers fault in
 their pages again: serialising one 4.6 MB PointCloud2 took 39 ms that way and 8.6 ms with the
-settings below (this machine, medians). :func:`tune` keeps blocks up to ``MMAP_THRESHOLD`` on
-the heap and keeps up to ``TRIM_THRESHOLD`` of freed memory for reuse: the process stays a little
-larger and stops paying page faults. Settings the user made through glibc's own environment
+settings below (this machine, medians of 9, measured while other work used the cores).
+:func:`tune` keeps blocks up to ``MMAP_THRESHOLD`` on the heap and keeps up to
+``TRIM_THRESHOLD`` of freed memory for reuse: the process stays a little larger and stops paying
+page faults. Settings the user made through glibc's own environment
 variables win; ``MOTIONBEV_MALLOC_TUNING=0`` turns this off. No-op outside glibc.
 """
 
@@ -23,7 +24,7 @@ USER_SETTINGS = ("MALLOC_MMAP_THRESHOLD_", "MALLOC_TRIM_THRESHOLD_", "MALLOC_TOP
 
 
 def tune() -> bool:
-    """Apply the thresholds once per process; True when they are in effect."""
+    """Apply the thresholds to this process (again is harmless); True when they are in effect."""
     if os.environ.get("MOTIONBEV_MALLOC_TUNING", "1") == "0" or _user_tuned():
         return False
     try:

@@ -269,7 +269,7 @@ class MotionWindow:
         newest = frames[-1]
         world_to_newest = np.linalg.inv(newest.pose)
         (keys_prev, prev), (keys_last, last) = self._map(
-            lambda group: self._height_span(group, newest, world_to_newest),
+            lambda group: self._keys_and_span(group, newest, world_to_newest),
             (frames[:n_prev], frames[n_prev:]))
         keys = keys_prev + keys_last
         appeared = self._residual(last, prev)
@@ -297,7 +297,7 @@ class MotionWindow:
             return [fn(item) for item in items]
         return list(self._pool.map(fn, items))
 
-    def _height_span(self, frames: Sequence[_Frame], newest: _Frame,
+    def _keys_and_span(self, frames: Sequence[_Frame], newest: _Frame,
                      world_to_newest: np.ndarray) -> tuple[list[np.ndarray], np.ndarray]:
         """The cell keys of ``frames`` in the newest scan's frame, and their height span:
         float32 [cells + 1], max z - min z per cell (0 where empty; the extra cell is 0)."""

@@ -3,7 +3,7 @@
 # statistics (bn_recalibration_batches: the plain average over 100 training batches before each
 # validation, so the selected and exported model has them). With batches of two scans the
 # running averages follow the last few scenes: recomputing them moved stage d's epoch-13
-# validation IoU from 62.2 % to 67.0 % with the weights unchanged.
+# delayed validation IoU from 62.2 % to 67.0 % with the weights unchanged.
 # Run from the repo root after stage d:  motionbev train config/train/rt-delayed-sim-e.yaml
 # (add --resume to continue). Relative paths are relative to this file.
 data:

@@ -3,7 +3,8 @@
 # statistics (bn_recalibration_batches: the plain average over 100 training batches before each
 # validation, so the selected and exported model has them). With batches of two scans the
 # running averages follow the last few scenes: recomputing them moved stage d's epoch-13
-# validation IoU from 62.2 % to 67.0 % with the weights unchanged.
+# delayed validation IoU from 62.2 % to 67.0 % with the weights unchanged (stage c's best
+# no-delay weights: 61.5 % before, 61.1 / 61.4 % after, no gain).
 # Run from the repo root after stage d:  motionbev train config/train/rt-no-delay-sim-e.yaml
 # (add --resume to continue). Relative paths are relative to this file.
 data:
