@@ -1,6 +1,7 @@
 """Benchmark MotionWindow.push on 120k-point HDL-64-like synthetic scans, 1 and 2 threads.
 
 Run: PYTHONPATH=. python bench/motion_features.py [--frames 60] [--threads 1 2]
+(``MOTIONBEV_MALLOC_TUNING=0``: glibc's default malloc thresholds, as without the node's tuning.)
 Prints ms per push (median, p90) for the reference and network-grid paths after warm-up, per
 MotionWindow thread count (the Segmenter gives it ``model.num_threads``, default 2), and the
 per-cell max/min reduction backends measured on the same cell keys (one thread).
@@ -137,10 +138,8 @@ def main() -> None:
     parser.add_argument("--warmup", type=int, default=10)
     parser.add_argument("--threads", type=int, nargs="+", default=[1, 2],
                         help="MotionWindow thread counts to time")
-    parser.add_argument("--no-malloc-tuning", action="store_true",
-                        help="keep glibc's default malloc thresholds (the node and CLI tune them)")
     args = parser.parse_args()
-    tuned = not args.no_malloc_tuning and allocator.tune()
+    tuned = allocator.tune()
     torch.set_num_threads(1)
     warm_up()
     seq = synthetic_sequence(args.frames + args.warmup)

@@ -1,7 +1,10 @@
 """End-to-end Segmenter timing per stage on simulated HDL-64 scans (~120k points).
 
-    PYTHONPATH=. python bench/segmenter.py [--threads 2] [--frames 30] [--archs A B] [--authors]
-        [--no-malloc-tuning]
+    PYTHONPATH=. python bench/segmenter.py [--threads 2] [--frames 30] [--warmup 10] [--archs A B]
+        [--authors]
+
+(``MOTIONBEV_MALLOC_TUNING=0`` keeps glibc's default malloc thresholds, which the node and CLI
+tune: :mod:`motionbev_core.allocator`.)
 
 For each architecture: a model file (the bundled delayed one for motionbev-lite and
 motionbev-rt, else random weights: timing does not depend on the weights) runs in a Segmenter
@@ -9,7 +12,9 @@ over a simulated street (delayed mode, 8 motion channels). Stages come from Resu
 (features = MotionWindow, preprocess = PolarGrid projection, network = the TorchScript forward,
 gate = the motion-evidence gate); the network is then split into PointNet (+ column max,
 compression, scatter), U-Net and head with the eager module on the same scan. Also prints
-parameters and FLOPs (torch.utils.flop_counter).
+parameters and FLOPs (torch.utils.flop_counter). The first ``--warmup`` frames are pushed once,
+untimed, before the timed pass: the first real scans fault their buffers' pages in (the first
+architecture of a run measured twice the preprocess time without it).
 
 ``--authors``: for the reference architecture (``motionbev``), after each scan's push the same
 scan also runs through a stand-in for the authors' network forward: the eager module (BatchNorm
@@ -37,7 +42,7 @@ from motionbev_core.model.modelfile import config_for_arch, export_model
 from motionbev_core.model.network import MotionBEVNet, occupied_columns, scatter_image
 from motionbev_core.scan import Scan
 from motionbev_core.segmenter import WEIGHTS_DIR, Segmenter
-from motionbev_core.sim.sequence import simulate_sequence
+from motionbev_core.sim.sequence import SimFrame, simulate_sequence
 
 # the bundled delayed-mode file of each architecture (random weights for the others)
 BUNDLED_BY_ARCH = {"motionbev-lite": "motionbev-lite-delayed.pt",
@@ -91,6 +96,11 @@ def time_authors(net: MotionBEVNet, seg: Segmenter, points: np.ndarray) -> float
         return (time.perf_counter() - t0) * 1e3
 
 
+def scan_of(frame: SimFrame) -> Scan:
+    return Scan(xyz=frame.points[:, :3], intensity=frame.points[:, 3], stamp_ns=frame.stamp_ns,
+                pose=frame.pose)
+
+
 def authors_forward(net: MotionBEVNet, feat: torch.Tensor, motion: torch.Tensor,
                     index: torch.Tensor) -> torch.Tensor:
     """Per-point logits as the authors' forward computes them (see the module docstring)."""
@@ -124,13 +134,13 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--threads", type=int, default=2)
     parser.add_argument("--frames", type=int, default=30)
+    parser.add_argument("--warmup", type=int, default=10,
+                        help="of those frames, pushed once untimed before the timed pass")
     parser.add_argument("--archs", nargs="+", default=["motionbev", "motionbev-lite"])
     parser.add_argument("--authors", action="store_true",
                         help="also time the authors' forward stand-in (reference arch)")
-    parser.add_argument("--no-malloc-tuning", action="store_true",
-                        help="keep glibc's default malloc thresholds (the node and CLI tune them)")
     args = parser.parse_args()
-    tuned = not args.no_malloc_tuning and allocator.tune()
+    tuned = allocator.tune()
     torch.set_num_threads(args.threads)
     frames = list(simulate_sequence(args.frames, "hdl64", seed=7, scenario="cruise"))
     points = np.median([len(f.points) for f in frames])
@@ -143,16 +153,17 @@ def main() -> None:
             cfg = load_preset("hdl64").with_overrides(model={"num_threads": args.threads})
             seg = Segmenter(cfg, path)
             seg.warmup()
+            for f in frames[:args.warmup]:   # untimed: first-touch memory of the real scans
+                seg.push(scan_of(f))
+            seg.flush()
             stages: dict[str, list[float]] = {}
             wall, authors = [], []
             arch = seg.predictor.model.arch
             net = MotionBEVNet(arch).eval()
             standin = args.authors and arch.name == "motionbev"
             for f in frames:
-                scan = Scan(xyz=f.points[:, :3], intensity=f.points[:, 3], stamp_ns=f.stamp_ns,
-                            pose=f.pose)
                 t0 = time.perf_counter()
-                results = seg.push(scan)
+                results = seg.push(scan_of(f))
                 wall.append((time.perf_counter() - t0) * 1e3)
                 for r in results:
                     for k, v in r.timings_ms.items():

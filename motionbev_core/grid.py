@@ -56,25 +56,36 @@ class PolarGrid:
         self.min_bound = np.array([cfg.rho_min, cfg.phi_min, cfg.z_min], dtype=np.float64)
         self.max_bound = np.array([cfg.rho_max, cfg.phi_max, cfg.z_max], dtype=np.float64)
         self.interval = (self.max_bound - self.min_bound) / (self.size - 1)
+        # the closed bounds as float32 tests, equal to the float64 ones
+        self._lo32 = np.array([float32_bound(v, lower=True) for v in self.min_bound])
+        self._hi32 = np.array([float32_bound(v, lower=False) for v in self.max_bound])
+        # a full circle holds every azimuth (float32 atan2 can give -3.1415927 < -pi)
+        self._check_phi = cfg.phi_max - cfg.phi_min < 2 * np.pi - 1e-6
 
     def project(self, xyz: np.ndarray, intensity: np.ndarray | None = None) -> PolarProjection:
         """Project finite float32 points [M, 3]; intensity [M] (zeros when None or when the
         grid's ``intensity_feature`` is off)."""
         xyz, intensity = self._checked(xyz, intensity)
         rho, phi = _polar(xyz)
-        return self._project(xyz, intensity, rho, phi, self._in_grid(rho, phi, xyz[:, 2]))
+        return self._project(xyz, intensity, rho, phi, np.arange(len(xyz)),
+                             self._in_grid(rho, phi, xyz[:, 2]))
 
     def project_in_grid(self, xyz: np.ndarray, intensity: np.ndarray | None = None,
                         ) -> tuple[np.ndarray, PolarProjection]:
         """(indices of the points ``project`` marks in_grid, their projection) - the same
-        values, without computing the points outside the grid."""
+        values, without computing (or copying) the points outside the grid."""
         xyz, intensity = self._checked(xyz, intensity)
-        rho, phi = _polar(xyz)
-        inside = self._in_grid(rho, phi, xyz[:, 2])
-        if inside is None:
-            return np.arange(len(xyz)), self._project(xyz, intensity, rho, phi, None)
-        sel = np.flatnonzero(inside)
-        return sel, self._project(xyz[sel], intensity[sel], rho[sel], phi[sel], None)
+        if not self.cfg.mask_out_of_grid:
+            rho, phi = _polar(xyz)
+            rows = np.arange(len(xyz))
+        else:
+            phi = np.arctan2(xyz[:, 1], xyz[:, 0])
+            rho = np.empty_like(phi)
+            rows = np.empty(len(xyz), dtype=np.intp)
+            n = _inside_rows(xyz[:, 0], xyz[:, 1], xyz[:, 2], phi, self._lo32, self._hi32,
+                             self._check_phi, rho, rows)
+            rows = rows[:n]
+        return rows, self._project(xyz, intensity, rho, phi, rows, None)
 
     def _checked(self, xyz: np.ndarray, intensity: np.ndarray | None,
                  ) -> tuple[np.ndarray, np.ndarray]:
@@ -89,57 +100,74 @@ class PolarGrid:
             return xyz, np.zeros(m, dtype=np.float32)
         if len(intensity) != m:
             raise ScanError(f"intensity has {len(intensity)} values for {m} points")
-        return xyz, np.asarray(intensity)
+        return xyz, np.asarray(intensity, dtype=np.float32)
 
     def _in_grid(self, rho: np.ndarray, phi: np.ndarray, z: np.ndarray) -> np.ndarray | None:
-        """Inside the closed bounds (float32 tests equal to the float64 ones); None when the
-        grid clips instead of masking."""
+        """Inside the closed bounds; None when the grid clips instead of masking."""
         if not self.cfg.mask_out_of_grid:
             return None
         inside = np.ones(len(rho), dtype=bool)
-        # a full circle holds every azimuth (float32 atan2 can give -3.1415927 < -pi)
-        full_circle = self.cfg.phi_max - self.cfg.phi_min >= 2 * np.pi - 1e-6
         for axis, value in enumerate((rho, phi, z)):
-            if axis == 1 and full_circle:
+            if axis == 1 and not self._check_phi:
                 continue
-            lo, hi = self.min_bound[axis], self.max_bound[axis]
-            inside &= value >= float32_bound(lo, lower=True)
-            inside &= value <= float32_bound(hi, lower=False)
+            inside &= value >= self._lo32[axis]
+            inside &= value <= self._hi32[axis]
         return inside
 
     def _project(self, xyz: np.ndarray, intensity: np.ndarray, rho: np.ndarray,
-                 phi: np.ndarray, in_grid: np.ndarray | None) -> PolarProjection:
-        m = len(xyz)
+                 phi: np.ndarray, rows: np.ndarray, in_grid: np.ndarray | None,
+                 ) -> PolarProjection:
+        """The projection of the points ``rows`` (rho and phi given for every point)."""
+        m = len(rows)
         features = np.empty((m, 9), dtype=np.float32)
         index = np.empty((m, 3), dtype=np.int64)
         cell_key = np.empty(m, dtype=np.int64)
         voxel_key = np.empty(m, dtype=np.int64)
-        _project_points(xyz[:, 0], xyz[:, 1], xyz[:, 2], rho, phi,
-                        intensity.astype(np.float32, copy=False), self.min_bound, self.max_bound,
-                        self.interval, int(self.size[1]), int(self.size[2]), index, features,
-                        cell_key, voxel_key)
+        _project_points(rows, xyz[:, 0], xyz[:, 1], xyz[:, 2], rho, phi, intensity,
+                        self.min_bound, self.max_bound, self.interval, int(self.size[1]),
+                        int(self.size[2]), index, features, cell_key, voxel_key)
         return PolarProjection(index, features, np.ones(m, dtype=bool) if in_grid is None
                                else in_grid, cell_key, voxel_key)
 
 
 @numba.njit(**JIT_OPTIONS)
-def _project_points(x: np.ndarray, y: np.ndarray, z: np.ndarray, rho: np.ndarray,
-                    phi: np.ndarray, intensity: np.ndarray, lo: np.ndarray, hi: np.ndarray,
-                    width: np.ndarray, phi_bins: int, z_bins: int, index: np.ndarray,
-                    features: np.ndarray, cell_key: np.ndarray, voxel_key: np.ndarray) -> None:
-    """One pass per point in the reference's float64 steps: i = floor((clip(v) - lo) / width),
-    offset = v - ((i + 0.5) * width + lo), from the *unclipped* v; features as FEATURE_NAMES."""
+def _inside_rows(x: np.ndarray, y: np.ndarray, z: np.ndarray, phi: np.ndarray, lo: np.ndarray,
+                 hi: np.ndarray, check_phi: bool, rho: np.ndarray, rows: np.ndarray) -> int:
+    """rho = float32 sqrt(x * x + y * y) (numpy's steps) for every point; the indices of the
+    points inside the closed float32 bounds ``lo`` / ``hi`` (rho, phi, z) into ``rows``, in
+    order; returns how many."""
+    n = 0
     for i in range(len(x)):
+        r = np.sqrt(x[i] * x[i] + y[i] * y[i])
+        rho[i] = r
+        inside = lo[0] <= r <= hi[0] and lo[2] <= z[i] <= hi[2]
+        if inside and (not check_phi or lo[1] <= phi[i] <= hi[1]):
+            rows[n] = i
+            n += 1
+    return n
+
+
+@numba.njit(**JIT_OPTIONS)
+def _project_points(rows: np.ndarray, x: np.ndarray, y: np.ndarray, z: np.ndarray,
+                    rho: np.ndarray, phi: np.ndarray, intensity: np.ndarray, lo: np.ndarray,
+                    hi: np.ndarray, width: np.ndarray, phi_bins: int, z_bins: int,
+                    index: np.ndarray, features: np.ndarray, cell_key: np.ndarray,
+                    voxel_key: np.ndarray) -> None:
+    """Output j for point ``rows[j]``, in the reference's float64 steps:
+    i = floor((clip(v) - lo) / width), offset = v - ((i + 0.5) * width + lo), from the
+    *unclipped* v; features as FEATURE_NAMES."""
+    for j in range(len(rows)):
+        i = rows[j]
         for axis in range(3):
             v = np.float64(rho[i] if axis == 0 else phi[i] if axis == 1 else z[i])
             c = min(max(v, lo[axis]), hi[axis])
             c = np.floor((c - lo[axis]) / width[axis])
-            index[i, axis] = np.int64(c)
-            features[i, axis] = np.float32(v - ((c + 0.5) * width[axis] + lo[axis]))
-        features[i, 3], features[i, 4], features[i, 5] = rho[i], phi[i], z[i]
-        features[i, 6], features[i, 7], features[i, 8] = x[i], y[i], intensity[i]
-        cell_key[i] = index[i, 0] * phi_bins + index[i, 1]
-        voxel_key[i] = cell_key[i] * z_bins + index[i, 2]
+            index[j, axis] = np.int64(c)
+            features[j, axis] = np.float32(v - ((c + 0.5) * width[axis] + lo[axis]))
+        features[j, 3], features[j, 4], features[j, 5] = rho[i], phi[i], z[i]
+        features[j, 6], features[j, 7], features[j, 8] = x[i], y[i], intensity[i]
+        cell_key[j] = index[j, 0] * phi_bins + index[j, 1]
+        voxel_key[j] = cell_key[j] * z_bins + index[j, 2]
 
 
 def _polar(xyz: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -35,8 +35,10 @@ from motionbev_core.grid import PolarGrid, float32_bound
 from motionbev_core.motion_causal import CausalChannels
 from motionbev_core.motion_kernels import (
     gather_into,
+    point_major_into,
     reference_keys,
     span_into,
+    spans_of,
     transform_points,
 )
 from motionbev_core.scan import check_pose
@@ -181,11 +183,17 @@ class _Frame:
     token: Any
     xyz: np.ndarray
     pose: np.ndarray
-    channels: np.ndarray    # float32 [M, C], filled column by column as windows pass
-    filled: int = 0         # columns computed so far
+    channels: np.ndarray    # float32 [C, M] (channel-major), one row per window that passes
+    filled: int = 0         # rows computed so far
 
     def output(self) -> MotionOutput:
-        return MotionOutput(self.token, self.channels, self.filled)
+        """The channels as the [M, C] rows of MotionOutput."""
+        c, m = self.channels.shape
+        if c == 1:
+            return MotionOutput(self.token, self.channels.reshape(m, 1), self.filled)
+        rows = np.empty((m, c), dtype=np.float32)
+        point_major_into(self.channels, rows)
+        return MotionOutput(self.token, rows, self.filled)
 
 
 class MotionWindow:
@@ -222,6 +230,9 @@ class MotionWindow:
         self._delayed = motion.mode == "delayed"
         self._causal = CausalChannels(motion.n_last, motion.n_prev) \
             if motion.mode == "causal" else None
+        # per-cell (max z, min z) before any point: what each window's height span starts from
+        self._no_bounds = np.empty((geo.num_cells + 1, 2), dtype=np.float32)
+        self._no_bounds[:, 0], self._no_bounds[:, 1] = -np.inf, np.inf
         self._frames: deque[_Frame] = deque()
         self._pool: ThreadPoolExecutor | None = None
         if threads > 1:
@@ -237,7 +248,7 @@ class MotionWindow:
         """Add a scan (finite float [M, 3] sensor-frame points, T_world_sensor [4, 4])."""
         points = _check_points(xyz)
         frame = _Frame(token, points, check_pose(pose),
-                       np.zeros((points.shape[1], self.cfg.channels), dtype=np.float32))
+                       np.zeros((self.cfg.channels, points.shape[1]), dtype=np.float32))
         self._frames.append(frame)
         held = len(self._frames)
         if held == self.cfg.window:
@@ -279,13 +290,13 @@ class MotionWindow:
                 lambda t: self.geometry.cell_keys(_transform(t, newest.xyz)), newest.channels)
             return
         if not self._delayed:
-            gather_into(appeared, keys[-1], newest.channels, 0)
+            gather_into(appeared, keys[-1], newest.channels[0])
             newest.filled = 1
             return
         vanished = self._residual(prev, last)
         # channel k of the k-th newest scan: "appeared" for the newest n_last, else "vanished"
-        jobs = [(appeared if k < cfg.n_last else vanished, keys[-1 - k], frames[-1 - k].channels,
-                 k) for k in range(cfg.window)]
+        jobs = [(appeared if k < cfg.n_last else vanished, keys[-1 - k], frames[-1 - k].channels[k])
+                for k in range(cfg.window)]
         half = len(jobs) // 2
         self._map(lambda part: [gather_into(*job) for job in part], (jobs[:half], jobs[half:]))
         for frame in frames:
@@ -301,17 +312,15 @@ class MotionWindow:
                      world_to_newest: np.ndarray) -> tuple[list[np.ndarray], np.ndarray]:
         """The cell keys of ``frames`` in the newest scan's frame, and their height span:
         float32 [cells + 1], max z - min z per cell (0 where empty; the extra cell is 0)."""
-        bounds = np.empty((self.geometry.num_cells + 1, 2), dtype=np.float32)
-        bounds[:, 0], bounds[:, 1] = -np.inf, np.inf
+        bounds = self._no_bounds.copy()
         keys = []
         for frame in frames:
             xyz = frame.xyz if frame is newest else _transform(world_to_newest @ frame.pose,
                                                                 frame.xyz)
             keys.append(self.geometry.cell_keys(xyz))
             span_into(keys[-1], xyz[2], bounds)
-        span = bounds[:, 0] - bounds[:, 1]
-        span[span < 0] = 0
-        span[-1] = 0
+        span = np.empty(len(bounds), dtype=np.float32)
+        spans_of(bounds, span)
         return keys, span
 
     def _residual(self, minuend: np.ndarray, subtrahend: np.ndarray) -> np.ndarray:

@@ -40,16 +40,17 @@ class CausalChannels:
     def update(self, appeared: np.ndarray, vanished: np.ndarray, pose: np.ndarray,
                keys: np.ndarray, keys_in: KeysIn, out: np.ndarray) -> int:
         """Add the images of the window the newest scan (pose ``pose``, image keys ``keys``)
-        closes, then write its channels into ``out`` (float32 [M, n_last + n_prev]); returns
+        closes, then write its channels into ``out`` (float32 [n_last + n_prev, M],
+        channel-major); returns
         how many channels it wrote (fewer while fewer windows are stored)."""
         written = 0
         self._images.appendleft((np.linalg.inv(pose), appeared, vanished))
         for k, (world_to_k, old_appeared, old_vanished) in enumerate(self._images):
             keys_k = keys if k == 0 else keys_in(world_to_k @ pose)
             if k < self.n_last:
-                gather_into(old_appeared, keys_k, out, k)
+                gather_into(old_appeared, keys_k, out[k])
                 written += 1
             if k < self.n_prev:
-                gather_into(old_vanished, keys_k, out, self.n_last + k)
+                gather_into(old_vanished, keys_k, out[self.n_last + k])
                 written += 1
         return written

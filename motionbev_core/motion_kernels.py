@@ -58,12 +58,21 @@ def transform_points(t: np.ndarray, xyz: np.ndarray, out: np.ndarray) -> None:
 
 
 @numba.njit(**JIT_OPTIONS)
-def gather_into(image: np.ndarray, keys: np.ndarray, out: np.ndarray, column: int) -> None:
-    """out[i, column] = image[keys[i]] (keys past the end clipped to the last cell) into a
-    float32 [M, C] array, so the channels need no transpose afterwards."""
+def gather_into(image: np.ndarray, keys: np.ndarray, out: np.ndarray) -> None:
+    """out[i] = image[keys[i]] (keys past the end clipped to the last cell): one channel, a
+    contiguous row of a channel-major [C, M] array (a column of [M, C] would write a cache line
+    per point and channel)."""
     last = len(image) - 1
     for i in range(len(keys)):
-        out[i, column] = image[min(keys[i], last)]
+        out[i] = image[min(keys[i], last)]
+
+
+@numba.njit(**JIT_OPTIONS)
+def point_major_into(channels: np.ndarray, out: np.ndarray) -> None:
+    """out[i, c] = channels[c, i]: channel-major [C, M] to the [M, C] rows the network takes."""
+    for i in range(channels.shape[1]):
+        for c in range(channels.shape[0]):
+            out[i, c] = channels[c, i]
 
 
 @numba.njit(**JIT_OPTIONS)
@@ -77,6 +86,16 @@ def span_into(keys: np.ndarray, z: np.ndarray, bounds: np.ndarray) -> None:
         bounds[k, 1] = v if v < bottom else bottom
 
 
+@numba.njit(**JIT_OPTIONS)
+def spans_of(bounds: np.ndarray, out: np.ndarray) -> None:
+    """out[k] = max z - min z of cell k from its ``span_into`` bounds, 0 where empty; the last
+    cell (points outside the image) is 0."""
+    for k in range(len(out) - 1):
+        span = bounds[k, 0] - bounds[k, 1]
+        out[k] = span if span > 0 else 0
+    out[len(out) - 1] = 0
+
+
 def warm_up() -> None:
     """Compile (or load from the cache) the kernels on a few points."""
     xyz = np.ones((3, 4), dtype=np.float32)
@@ -84,5 +103,7 @@ def warm_up() -> None:
     consts = np.array([0, 60, -4, 2, np.pi, 60], dtype=np.float32)
     reference_keys(xyz[0], xyz[1], xyz[2], xyz[0], consts, 4, 4, False, keys)
     span_into(keys, xyz[2], np.zeros((17, 2), np.float32))
+    spans_of(np.zeros((17, 2), np.float32), np.zeros(17, np.float32))
     transform_points(np.zeros((3, 4), np.float32), xyz, np.empty_like(xyz))
-    gather_into(np.zeros(17, np.float32), keys, np.zeros((4, 2), np.float32), 1)
+    gather_into(np.zeros(17, np.float32), keys, np.zeros(4, np.float32))
+    point_major_into(np.zeros((2, 4), np.float32), np.zeros((4, 2), np.float32))

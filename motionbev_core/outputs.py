@@ -9,7 +9,7 @@ from typing import Any
 import numpy as np
 
 from motionbev_core.errors import CloudFormatError, ScanError
-from motionbev_core.io.pointcloud2 import CloudFactory, encode, take_records, valid_xyz, xyz_of
+from motionbev_core.io.pointcloud2 import CloudFactory, encode, valid_xyz, xyz_of
 from motionbev_core.scan import LABEL_MOVING, LABEL_STATIC, LABEL_UNKNOWN, Result
 
 _KNOWN_LABELS = np.zeros(256, dtype=bool)
@@ -103,8 +103,8 @@ def result_clouds(result: Result, factory: CloudFactory, static_includes_out_of_
         for name, idx in (("moving", moving), ("static", static)):
             if name in which:
                 # valid points only, so finite: no need to look
-                clouds[name] = encode(take_records(records, idx), {}, scan.header, factory,
-                                      is_dense=True)
+                clouds[name] = encode(records, {}, scan.header, factory, is_dense=True,
+                                      rows=idx)
     return clouds
 
 

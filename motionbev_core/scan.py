@@ -93,6 +93,12 @@ def finite_rows(xyz: np.ndarray) -> np.ndarray:
     return np.isfinite(xyz[:, 0]) & np.isfinite(xyz[:, 1]) & np.isfinite(xyz[:, 2])
 
 
+def rows_of(array: np.ndarray, idx: np.ndarray) -> np.ndarray:
+    """``array[idx]`` for a 2-D array and 1-D indices (``np.take`` along axis 0: 2-3x faster
+    than fancy indexing on [M, C] rows)."""
+    return np.take(array, idx, axis=0)
+
+
 def check_pose(pose: np.ndarray, tol: float = 1e-3) -> np.ndarray:
     """Return ``pose`` as float64 [4, 4] after checking it is a finite rigid transform."""
     arr = np.asarray(pose, dtype=np.float64)

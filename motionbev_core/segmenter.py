@@ -31,7 +31,7 @@ from motionbev_core.model.modelfile import (
 )
 from motionbev_core.motion import MotionOutput, MotionWindow, is_time_jump
 from motionbev_core.motion_kernels import warm_up as warm_up_motion
-from motionbev_core.scan import LABEL_UNKNOWN, Result, Scan
+from motionbev_core.scan import LABEL_UNKNOWN, Result, Scan, rows_of
 
 WEIGHTS_DIR = Path(__file__).resolve().parent / "weights"
 # The defaults (weights/README.md): motionbev-rt trained on simulator v2 without intensity;
@@ -169,7 +169,7 @@ class Segmenter:
         finite = scan.finite
         all_finite = bool(finite.all())
         finite_idx = None if all_finite else np.flatnonzero(finite)
-        xyz = scan.xyz if all_finite else scan.xyz[finite_idx]
+        xyz = scan.xyz if finite_idx is None else rows_of(scan.xyz, finite_idx)
         intensity = None
         if scan.intensity is not None:
             intensity, bad = clean_intensity(scan.intensity if all_finite
@@ -243,10 +243,10 @@ class Segmenter:
         scan, proj, point_idx = pending.scan, pending.proj, pending.point_idx
         label = np.full(len(scan), LABEL_UNKNOWN, dtype=np.uint8)
         moving_prob = np.full(len(scan), np.nan, dtype=np.float32)
-        in_grid = channels if len(pending.sel) == len(channels) else channels[pending.sel]
+        in_grid = channels if len(pending.sel) == len(channels) else rows_of(channels, pending.sel)
         t1 = t0
         if len(point_idx):
-            pred, prob = self.predictor.predict(proj, scan.xyz[point_idx], in_grid)
+            pred, prob = self.predictor.predict(proj, rows_of(scan.xyz, point_idx), in_grid)
             unscored = ~np.isfinite(prob)
             if unscored.any():  # never a 0/1 label without a probability
                 pred = np.where(unscored, LABEL_UNKNOWN, pred).astype(np.uint8)

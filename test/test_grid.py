@@ -46,8 +46,10 @@ def test_project_matches_the_reference_steps(mask):
 
 
 @pytest.mark.parametrize("mask", [True, False])
-def test_project_in_grid_is_the_in_grid_part_of_project(mask):
-    grid = PolarGrid(GridConfig(mask_out_of_grid=mask))
+@pytest.mark.parametrize("phi_max", [math.pi, 0.6])
+def test_project_in_grid_is_the_in_grid_part_of_project(mask, phi_max):
+    grid = PolarGrid(GridConfig(mask_out_of_grid=mask, phi_min=-0.6 if phi_max < 1 else -math.pi,
+                                phi_max=phi_max))
     xyz = _cloud(seed=1)
     intensity = np.random.default_rng(2).random(len(xyz)).astype(np.float32)
     full = grid.project(xyz, intensity)

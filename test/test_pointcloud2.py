@@ -31,6 +31,7 @@ from motionbev_core.io.pointcloud2 import (
     decode,
     encode,
     rosbags_factory,
+    take_records,
     to_scan,
     valid_xyz,
 )
@@ -227,6 +228,22 @@ def test_is_dense_and_count_extra():
     np.testing.assert_array_equal(decode(out).records["feat"], np.ones((6, 2)))
     rec["y"][3] = np.inf
     assert encode(rec, {}, ros2_header(), rosbags_factory(ROS2)).is_dense is False
+
+
+@pytest.mark.parametrize(("point_step", "big", "with_extra"),
+                         [(24, False, False), (24, False, True), (24, True, False)])
+def test_encode_of_rows_is_encode_of_the_gathered_records(point_step, big, with_extra):
+    """``rows``: gathered straight into the output (padding bytes too), or through a copy when
+    extra fields or a byte swap make the layouts differ; the same bytes as encoding the rows."""
+    rec = random_records(layout(XYZI, point_step, big), 50, seed=3)
+    rows = np.array([49, 0, 7, 7, 31])
+    extra = {"label": np.arange(5, dtype=np.uint8)} if with_extra else {}
+    want = encode(take_records(rec, rows), extra, ros2_header(), rosbags_factory(ROS2))
+    got = encode(rec, extra, ros2_header(), rosbags_factory(ROS2), rows=rows)
+    assert bytes(got.data) == bytes(want.data) and got.width == 5
+    assert [f.offset for f in got.fields] == [f.offset for f in want.fields]
+    if not big and not with_extra:   # every byte of each row, the 0xAB padding too
+        assert bytes(got.data) == rec.view(np.uint8).reshape(50, point_step)[rows].tobytes()
 
 
 @pytest.mark.parametrize(

@@ -498,3 +498,50 @@ def test_single_process_needs_no_process_group(monkeypatch):
     assert not torch.distributed.is_initialized()
     counts = np.arange(6).reshape(2, 3)
     assert ctx.sum(counts) is counts
+
+
+def test_weight_average_is_the_mean_of_the_chosen_snapshots():
+    from motionbev_core.training.averaging import WeightAverage
+
+    net = torch.nn.Linear(2, 1)
+    average = WeightAverage(net, from_epoch=2, every=2)
+    seen = []
+    for epoch, iteration, value in [(0, 2, 5.0), (1, 3, 7.0), (1, 4, 1.0), (2, 6, 3.0)]:
+        with torch.no_grad():
+            net.weight.fill_(value)
+        average.step(net, epoch, iteration)
+        if epoch >= 1 and iteration % 2 == 0:
+            seen.append(value)
+    assert average.count == 2 and seen == [1.0, 3.0]
+    assert torch.allclose(average.module.weight, torch.full((1, 2), 2.0))
+    restored = WeightAverage(torch.nn.Linear(2, 1), from_epoch=2, every=2)
+    restored.load_state_dict(average.state_dict())
+    assert restored.count == 2 and torch.equal(restored.module.weight, average.module.weight)
+
+
+def test_weight_averaging_validates_and_keeps_the_average_and_resumes_it(street_seq, tmp_path):
+    from motionbev_core.training.checkpoint import load_checkpoint
+
+    cfg = tiny_config([street_seq], [street_seq], epochs=1, bn_recalibration_batches=2,
+                      weight_averaging_from_epoch=1, weight_averaging_every=2)
+    cfg_path = tmp_path / "train.yaml"
+    cfg_path.write_text(yaml.safe_dump(cfg))
+    summary = train(cfg_path, progress=False)
+    last = load_checkpoint(summary.last_checkpoint, {})
+    best = load_checkpoint(summary.output_dir / "best.pt", {})["model"]
+    assert int(last["averaged"]["n_averaged"]) == summary.iterations // 2 == 5
+    weights = [k for k in best if k.endswith("weight")]
+    # best.pt is the average (recalibrated), not the last weights
+    assert any(not torch.equal(best[k], last["model"][k]) for k in weights)
+    assert all(torch.equal(best[k], last["averaged"]["module." + k]) for k in weights)
+    cfg["epochs"] = 2
+    cfg_path.write_text(yaml.safe_dump(cfg))
+    resumed = train(cfg_path, resume=True, progress=False)
+    again = load_checkpoint(resumed.last_checkpoint, {})
+    assert resumed.iterations == 20 and int(again["averaged"]["n_averaged"]) == 10
+
+
+def test_weight_averaging_needs_batchnorm_recalibration():
+    with pytest.raises(ConfigError, match="needs bn_recalibration_batches"):
+        train_config_from_dict({"data": {"train": ["x"]}, "weight_averaging_from_epoch": 1},
+                               Path("/tmp"))

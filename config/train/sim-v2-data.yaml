@@ -29,6 +29,12 @@ splits:
     frames: 40
     families: {turn: 1.0}
     sensors: {hdl64: 0.34, vlp32: 0.33, os1-128: 0.33}
+  val2:             # session 5: more selection scans (80 val frames swung too much to select on)
+    seed: 2100
+    sequences: 4
+    frames: 40
+    families: {turn: 1.0}
+    sensors: {hdl64: 0.5, vlp16: 0.25, os1-128: 0.25}
   test:
     seed: 3000
     sequences: 6

@@ -207,9 +207,11 @@ def encode(
     msg_factory: CloudFactory,
     shape: tuple[int, int] | None = None,
     is_dense: bool | None = None,
+    rows: np.ndarray | None = None,
 ) -> Any:
-    """Build a little-endian PointCloud2 from ``records`` plus ``extra`` fields: unorganised
-    (height 1), or ``shape`` = (height, width) for an organised cloud (rows row-major).
+    """Build a little-endian PointCloud2 from ``records`` (or, with ``rows``, the records at
+    those indices) plus ``extra`` fields: unorganised (height 1), or ``shape`` = (height, width)
+    for an organised cloud (rows row-major).
     The points are written once, straight into the factory's :meth:`~CloudFactory.buffer`.
 
     Every input field keeps its input offset (padding bytes are copied too); each extra field
@@ -222,7 +224,7 @@ def encode(
     records = np.asarray(records)
     if records.dtype.names is None or records.ndim != 1:
         raise CloudFormatError(f"records must be a 1-D structured array, got {records.dtype}")
-    n = len(records)
+    n = len(records) if rows is None else len(rows)
     out_fields = _specs_of_dtype(records.dtype)
     end, align = records.dtype.itemsize, 1
     arrays = {}
@@ -247,7 +249,7 @@ def encode(
         raise CloudFormatError(f"shape {shape} does not hold {n} points")
     data = msg_factory.buffer(n * point_step)
     out = data.view(cloud_dtype(out_fields, point_step, is_bigendian=False))
-    _copy_records(records, out)
+    _copy_records(records, out, rows)
     for name, arr in arrays.items():
         out[name] = arr
     if is_dense is None:
@@ -416,22 +418,32 @@ def _specs_of_dtype(dtype: np.dtype) -> list[FieldSpec]:
     return specs
 
 
-def _copy_records(records: np.ndarray, out: np.ndarray) -> None:
-    """Copy every input field into ``out`` (bytes as-is when already little-endian)."""
-    if len(records) == 0:
+def _copy_records(records: np.ndarray, out: np.ndarray, rows: np.ndarray | None) -> None:
+    """Copy every input field of ``records`` (of ``records[rows]``) into ``out`` (bytes as-is,
+    padding too, when already little-endian)."""
+    if len(out) == 0:
         return
-    if records.dtype.newbyteorder("<") == records.dtype:
-        step = records.dtype.itemsize
-        raw = np.ascontiguousarray(records).view(np.uint8).reshape(len(records), step)
-        out.view(np.uint8).reshape(len(out), out.dtype.itemsize)[:, :step] = raw
-    else:
+    if records.dtype.newbyteorder("<") != records.dtype:
+        src = records if rows is None else records[rows]
         for name in records.dtype.names or ():
-            out[name] = records[name]
+            out[name] = src[name]
+        return
+    step = records.dtype.itemsize
+    if rows is not None and out.dtype.itemsize == step:  # gathered straight into the output
+        np.take(_opaque_rows(records), rows, out=out.view(f"V{step}"))
+        return
+    src = records if rows is None else take_records(records, rows)
+    raw = np.ascontiguousarray(src).view(np.uint8).reshape(len(src), step)
+    out.view(np.uint8).reshape(len(out), out.dtype.itemsize)[:, :step] = raw
+
+
+def _opaque_rows(records: np.ndarray) -> np.ndarray:
+    """The records as one opaque item each (numpy copies those 5x faster than
+    [N, itemsize] bytes, and with their padding)."""
+    return np.ascontiguousarray(records).view(np.uint8).reshape(-1).view(f"V{records.itemsize}")
 
 
 def take_records(records: np.ndarray, idx: np.ndarray) -> np.ndarray:
     """``records[idx]`` with the padding bytes too (numpy's own fancy indexing of a structured
     array with gaps leaves them uninitialised, which would leak into the output cloud)."""
-    # whole rows as one opaque item each: numpy copies them 5x faster than [N, itemsize] bytes
-    rows = np.ascontiguousarray(records).view(np.uint8).reshape(-1).view(f"V{records.itemsize}")
-    return rows[idx].view(records.dtype)
+    return _opaque_rows(records)[idx].view(records.dtype)

@@ -28,11 +28,13 @@ class TrainState:
 
 
 def save_checkpoint(path: Path, model: torch.nn.Module, optimizer: torch.optim.Optimizer | None,
-                    state: TrainState, compat: dict[str, Any]) -> None:
-    """Write atomically: state dict, optimiser state, progress, and the arch / runtime config."""
+                    state: TrainState, compat: dict[str, Any],
+                    averaged: dict[str, Any] | None = None) -> None:
+    """Write atomically: state dict, optimiser state, progress, the arch / runtime config and,
+    for a resumable run with weight averaging, the average's state (``averaged``)."""
     payload = {"format": FORMAT, "model": model.state_dict(), "compat": compat,
                "optimizer": None if optimizer is None else optimizer.state_dict(),
-               "state": vars(state).copy()}
+               "state": vars(state).copy(), "averaged": averaged}
     tmp = path.with_name(path.name + ".tmp")
     torch.save(payload, tmp)
     os.replace(tmp, path)

@@ -123,6 +123,12 @@ class TrainConfig(_Strict):
     # the BatchNorm statistics as the plain average over this many training batches
     # (training.bnstats); 0: keep the running averages of training.
     bn_recalibration_batches: int = Field(0, ge=0)
+    # Stochastic weight averaging (Izmailov et al., 2018): from this epoch on (1-based) the
+    # weights are averaged every ``weight_averaging_every`` optimiser steps, and validation,
+    # best.pt and the export use the average, with its BatchNorm statistics recomputed (needs
+    # bn_recalibration_batches). None: off.
+    weight_averaging_from_epoch: int | None = Field(None, ge=1)
+    weight_averaging_every: int = Field(10, ge=1)
     log_every: int = Field(10, ge=1)
     # Stop once the run's training time passes this (s): the epoch under way ends early, is
     # validated and checkpointed, and the best weights are exported as usual.
@@ -139,6 +145,9 @@ class TrainConfig(_Strict):
             raise ValueError("loss: ce_weight and lovasz_weight cannot both be 0")
         if not self.export_name.endswith(".pt") or "/" in self.export_name:
             raise ValueError("export_name must be a file name ending in .pt")
+        if self.weight_averaging_from_epoch is not None and not self.bn_recalibration_batches:
+            raise ValueError("weight_averaging_from_epoch needs bn_recalibration_batches > 0 "
+                             "(averaged weights need their own BatchNorm statistics)")
         return self
 
     def runtime_config(self) -> MotionBEVConfig:

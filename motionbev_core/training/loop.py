@@ -38,6 +38,7 @@ from motionbev_core.model.arch import ArchConfig
 from motionbev_core.model.modelfile import export_model
 from motionbev_core.model.network import MotionBEVNet
 from motionbev_core.scan import LABEL_UNKNOWN
+from motionbev_core.training.averaging import WeightAverage
 from motionbev_core.training.bnstats import recalibrate_batchnorm
 from motionbev_core.training.checkpoint import (
     TrainState,
@@ -193,6 +194,7 @@ class _Run:
             opt = torch.optim.SGD(net.parameters(), lr=cfg.optim.lr, momentum=cfg.optim.momentum,
                                   weight_decay=cfg.optim.weight_decay)
             state = TrainState()
+            ckpt = None
             if self.resume:
                 ckpt = load_checkpoint(self.last_path, self.compat)
                 net.load_state_dict(ckpt["model"])
@@ -203,12 +205,19 @@ class _Run:
                 net.load_state_dict(load_checkpoint(cfg.init_from,
                                                     {"arch": self.compat["arch"]})["model"])
                 self._say(f"starting from the weights of {cfg.init_from}")
+            average = None
+            if cfg.weight_averaging_from_epoch is not None:
+                average = WeightAverage(net, cfg.weight_averaging_from_epoch,
+                                        cfg.weight_averaging_every)
+                if ckpt is not None and ckpt.get("averaged") is not None:
+                    average.load_state_dict(ckpt["averaged"])
             model = self._wrap(net)
             class_w = None if cfg.loss.class_weights == "none" else torch.from_numpy(weights)
             loss_fn = MosLoss(class_w, cfg.loss.ce_weight, cfg.loss.lovasz_weight).to(ctx.device)
             train_frames = [f for s in train_sets for f in s.frames]
             val_frames = [f for s in val_sets for f in s.frames]
-            self._epochs(model, net, opt, loss_fn, state, train_frames, val_frames, bar)
+            self._epochs(model, net, opt, loss_fn, state, train_frames, val_frames, bar,
+                         average)
         model_path = self._export(state, train_sets, val_sets, weights) if ctx.is_main else None
         return TrainSummary(self.out, model_path, state.best_iou, state.best_epoch, state.epoch,
                             state.iteration, state.elapsed_s, self.logbook.csv_path,
@@ -231,7 +240,7 @@ class _Run:
 
     def _epochs(self, model: torch.nn.Module, net: MotionBEVNet, opt: torch.optim.Optimizer,
                 loss_fn: MosLoss, state: TrainState, train_frames: list, val_frames: list,
-                bar: Progress) -> None:
+                bar: Progress, average: WeightAverage | None) -> None:
         cfg, ctx = self.cfg, self.ctx
         dataset = MosDataset(train_frames, self.runtime, cfg.augment, cfg.seed)
         sampler: DistributedSampler = DistributedSampler(
@@ -262,6 +271,8 @@ class _Run:
                 parts.total.backward()
                 opt.step()
                 state.iteration += 1
+                if average is not None:
+                    average.step(net, epoch, state.iteration)
                 values = np.array([parts.total.item(), parts.ce.item(), parts.lovasz.item(), 1])
                 epoch_sum += values
                 window += values
@@ -272,13 +283,16 @@ class _Run:
                 if self._out_of_time(state, start):
                     break
             bar.remove_task(task)
+            # what this epoch validates and may keep as best: the average once it has weights
+            scored = average.module if average is not None and average.count else net
             if cfg.bn_recalibration_batches:
-                recalibrate_batchnorm(net, self._recalibration_batches(dataset, epoch),
+                recalibrate_batchnorm(scored, self._recalibration_batches(dataset, epoch),
                                       ctx.device)
-            val_iou = validate(net, val_loader, ctx.device, ctx) if val_frames else None
+            val_iou = validate(scored, val_loader, ctx.device, ctx) if val_frames else None
             state.epoch = epoch + 1
             state.elapsed_s += time.perf_counter() - start
-            self._end_epoch(net, opt, state, ctx.sum(epoch_sum), val_iou, lr)
+            self._end_epoch(net, scored, opt, state, ctx.sum(epoch_sum), val_iou, lr,
+                            None if average is None else average.state_dict())
             if self._out_of_time(state, time.perf_counter()):
                 self._say(f"stopping after {state.elapsed_s:.0f} s (stop_after_s)")
                 break
@@ -322,8 +336,11 @@ class _Run:
         self.logbook.append(MetricsRow(kind, epoch, state.iteration, float(loss), float(ce),
                                        float(lovasz), lr, val_iou, round(elapsed, 3)))
 
-    def _end_epoch(self, net: MotionBEVNet, opt: torch.optim.Optimizer, state: TrainState,
-                   epoch_sum: np.ndarray, val_iou: float | None, lr: float) -> None:
+    def _end_epoch(self, net: MotionBEVNet, scored: torch.nn.Module, opt: torch.optim.Optimizer,
+                   state: TrainState, epoch_sum: np.ndarray, val_iou: float | None, lr: float,
+                   averaged: dict | None) -> None:
+        """Keep ``scored`` (the network or its weight average) as best.pt when ``val_iou``
+        improved; write last.pt (the network, its optimiser and the average) for resume."""
         improved = (val_iou is None or state.best_epoch is None
                     or _score(val_iou) > _score(state.best_iou))
         if improved:
@@ -331,8 +348,8 @@ class _Run:
         if not self.ctx.is_main:
             return
         if improved:
-            save_checkpoint(self.best_path, net, None, state, self.compat)
-        save_checkpoint(self.last_path, net, opt, state, self.compat)
+            save_checkpoint(self.best_path, scored, None, state, self.compat)
+        save_checkpoint(self.last_path, net, opt, state, self.compat, averaged)
         self._log("epoch", state.epoch, state, epoch_sum, lr, val_iou, 0.0)
         self.logbook.plot()
         iou = "n/a" if val_iou is None else f"{100 * val_iou:.2f}"

@@ -1,0 +1,62 @@
+# Stage g of the delayed model: stochastic weight averaging. Stage f's weights after its 6th
+# epoch, trained on at a constant learning rate, the weights averaged every 10 steps
+# (weight_averaging_from_epoch); validation, best.pt and the export use the average with its
+# BatchNorm statistics recomputed. Selected on val + val2 (240 frames) like stage f.
+# Run from the repo root once stage f has written its 6th epoch (copy its last.pt to epoch6.pt):
+#   motionbev train config/train/rt-delayed-sim-g.yaml
+# (add --resume to continue). Relative paths are relative to this file.
+data:
+  root: ../../out/sim2
+  train: [train/sequences/00, train/sequences/01, train/sequences/02, train/sequences/03,
+          train/sequences/04, train/sequences/05, train/sequences/06, train/sequences/07,
+          train/sequences/08, train-jit/sequences/00, train-jit/sequences/01,
+          train-jit/sequences/02, train-jit/sequences/03, train-jit/sequences/04,
+          train-jit/sequences/05, train-jit/sequences/06, train-jit/sequences/07,
+          train-jit/sequences/08, train2/sequences/00, train2/sequences/01, train2/sequences/02,
+          train2/sequences/03, train2/sequences/04, train2/sequences/05, train2/sequences/06,
+          train2/sequences/07, train2/sequences/08, train2/sequences/09, train2/sequences/10,
+          train2/sequences/11, train2/sequences/12, train2/sequences/13, train2/sequences/14,
+          train2/sequences/15, train2/sequences/16, train2/sequences/17, train2/sequences/18,
+          train2/sequences/19, train2/sequences/20, train2/sequences/21, train2/sequences/22,
+          train2/sequences/23, train2/sequences/24, train2/sequences/25, train2/sequences/26,
+          train2/sequences/27, train2/sequences/28, train2/sequences/29, train2/sequences/30,
+          train2/sequences/31, train2/sequences/32, train2/sequences/33, train2/sequences/34,
+          train2/sequences/35, train2/sequences/36, train2/sequences/37, train2/sequences/38,
+          train2/sequences/39, train2-jit/sequences/00, train2-jit/sequences/01,
+          train2-jit/sequences/02, train2-jit/sequences/03, train2-jit/sequences/04,
+          train2-jit/sequences/05, train2-jit/sequences/06, train2-jit/sequences/07,
+          train2-jit/sequences/08, train2-jit/sequences/09, train2-jit/sequences/10,
+          train2-jit/sequences/11, train2-jit/sequences/12, train2-jit/sequences/13,
+          train2-jit/sequences/14, train2-jit/sequences/15, train2-jit/sequences/16,
+          train2-jit/sequences/17, train2-jit/sequences/18, train2-jit/sequences/19,
+          train2-jit/sequences/20, train2-jit/sequences/21, train2-jit/sequences/22,
+          train2-jit/sequences/23, train2-jit/sequences/24, train2-jit/sequences/25,
+          train2-jit/sequences/26, train2-jit/sequences/27, train2-jit/sequences/28,
+          train2-jit/sequences/29, train2-jit/sequences/30, train2-jit/sequences/31,
+          train2-jit/sequences/32, train2-jit/sequences/33, train2-jit/sequences/34,
+          train2-jit/sequences/35, train2-jit/sequences/36, train2-jit/sequences/37,
+          train2-jit/sequences/38, train2-jit/sequences/39]
+  val: [val/sequences/00, val/sequences/01, val2/sequences/00, val2/sequences/01,
+        val2/sequences/02, val2/sequences/03]
+  cache_dir: ../../out/cache2
+  frames_per_epoch: 300
+runtime:
+  preset: hdl64
+  motion: {mode: delayed}
+  grid: {intensity_feature: false}
+arch:
+  preset: motionbev-rt
+init_from: ../../out/train2/rt-delayed-f/epoch6.pt
+optim: {lr: 0.0005, momentum: 0.9, weight_decay: 1.0e-4, warmup_iterations: 0, gamma: 1.0}
+bn_recalibration_batches: 100
+weight_averaging_from_epoch: 1
+weight_averaging_every: 10
+augment: {rotate: true, flip_x: true, flip_y: true, translate_std_m: [0.2, 0.2, 0.1],
+          blank_motion: 0.1, blank_sector: 0.4, blank_sector_deg: [30.0, 180.0]}
+loss: {ce_weight: 1.0, lovasz_weight: 1.0, class_weights: inverse_sqrt}
+epochs: 25
+batch_size: 2
+num_threads: 1
+seed: 6
+output_dir: ../../out/train2/rt-delayed-g
+export_name: motionbev-rt-delayed.pt
