@@ -120,9 +120,9 @@ class BaselinePredictor:
         self.cfg = cfg
         self.params = params or BaselineConfig()
 
-    def predict(self, proj: PolarProjection, xyz: np.ndarray,
+    def predict(self, proj: PolarProjection,
                 channels: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        moving = moving_points(xyz, channels, self.params)
+        moving = moving_points(proj.xyz, channels, self.params)
         return moving.astype(np.uint8), moving.astype(np.float32)
 
 

@@ -31,6 +31,11 @@ class PolarProjection:
     cell_key: np.ndarray   # int64 [M]: i_rho * phi_bins + i_phi
     voxel_key: np.ndarray  # int64 [M]: cell_key * z_bins + i_z
 
+    @property
+    def xyz(self) -> np.ndarray:
+        """float32 [M, 3]: the projected points themselves (their x, y, z features)."""
+        return self.features[:, [6, 7, 5]]
+
 
 def clean_intensity(values: np.ndarray) -> tuple[np.ndarray, int]:
     """Intensity as the network may see it, and how many values were not finite.
@@ -56,36 +61,43 @@ class PolarGrid:
         self.min_bound = np.array([cfg.rho_min, cfg.phi_min, cfg.z_min], dtype=np.float64)
         self.max_bound = np.array([cfg.rho_max, cfg.phi_max, cfg.z_max], dtype=np.float64)
         self.interval = (self.max_bound - self.min_bound) / (self.size - 1)
-        # the closed bounds as float32 tests, equal to the float64 ones
-        self._lo32 = np.array([float32_bound(v, lower=True) for v in self.min_bound])
-        self._hi32 = np.array([float32_bound(v, lower=False) for v in self.max_bound])
-        # a full circle holds every azimuth (float32 atan2 can give -3.1415927 < -pi)
-        self._check_phi = cfg.phi_max - cfg.phi_min < 2 * np.pi - 1e-6
+        # the closed bounds as float32 tests, equal to the float64 ones (none when clipping); a
+        # full circle holds every azimuth (float32 atan2 can give -3.1415927 < -pi)
+        masked = cfg.mask_out_of_grid
+        self._lo32 = np.array([float32_bound(v, lower=True) if masked else -np.inf
+                               for v in self.min_bound], dtype=np.float32)
+        self._hi32 = np.array([float32_bound(v, lower=False) if masked else np.inf
+                               for v in self.max_bound], dtype=np.float32)
+        self._check_phi = masked and cfg.phi_max - cfg.phi_min < 2 * np.pi - 1e-6
 
     def project(self, xyz: np.ndarray, intensity: np.ndarray | None = None) -> PolarProjection:
         """Project finite float32 points [M, 3]; intensity [M] (zeros when None or when the
         grid's ``intensity_feature`` is off)."""
         xyz, intensity = self._checked(xyz, intensity)
-        rho, phi = _polar(xyz)
-        return self._project(xyz, intensity, rho, phi, np.arange(len(xyz)),
-                             self._in_grid(rho, phi, xyz[:, 2]))
+        rho, phi, rows = self._polar_rows(xyz)
+        in_grid = None
+        if self.cfg.mask_out_of_grid:
+            in_grid = np.zeros(len(xyz), dtype=bool)
+            in_grid[rows] = True
+        return self._project(xyz, intensity, rho, phi, np.arange(len(xyz)), in_grid)
 
     def project_in_grid(self, xyz: np.ndarray, intensity: np.ndarray | None = None,
                         ) -> tuple[np.ndarray, PolarProjection]:
         """(indices of the points ``project`` marks in_grid, their projection) - the same
         values, without computing (or copying) the points outside the grid."""
         xyz, intensity = self._checked(xyz, intensity)
-        if not self.cfg.mask_out_of_grid:
-            rho, phi = _polar(xyz)
-            rows = np.arange(len(xyz))
-        else:
-            phi = np.arctan2(xyz[:, 1], xyz[:, 0])
-            rho = np.empty_like(phi)
-            rows = np.empty(len(xyz), dtype=np.intp)
-            n = _inside_rows(xyz[:, 0], xyz[:, 1], xyz[:, 2], phi, self._lo32, self._hi32,
-                             self._check_phi, rho, rows)
-            rows = rows[:n]
+        rho, phi, rows = self._polar_rows(xyz)
         return rows, self._project(xyz, intensity, rho, phi, rows, None)
+
+    def _polar_rows(self, xyz: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """float32 rho and phi of every point (the reference's float32 steps) and the indices
+        of the points inside the bounds (all of them when the grid clips)."""
+        phi = np.arctan2(xyz[:, 1], xyz[:, 0])
+        rho = np.empty_like(phi)
+        rows = np.empty(len(xyz), dtype=np.intp)
+        n = _inside_rows(xyz[:, 0], xyz[:, 1], xyz[:, 2], phi, self._lo32, self._hi32,
+                         self._check_phi, rho, rows)
+        return rho, phi, rows[:n]
 
     def _checked(self, xyz: np.ndarray, intensity: np.ndarray | None,
                  ) -> tuple[np.ndarray, np.ndarray]:
@@ -101,18 +113,6 @@ class PolarGrid:
         if len(intensity) != m:
             raise ScanError(f"intensity has {len(intensity)} values for {m} points")
         return xyz, np.asarray(intensity, dtype=np.float32)
-
-    def _in_grid(self, rho: np.ndarray, phi: np.ndarray, z: np.ndarray) -> np.ndarray | None:
-        """Inside the closed bounds; None when the grid clips instead of masking."""
-        if not self.cfg.mask_out_of_grid:
-            return None
-        inside = np.ones(len(rho), dtype=bool)
-        for axis, value in enumerate((rho, phi, z)):
-            if axis == 1 and not self._check_phi:
-                continue
-            inside &= value >= self._lo32[axis]
-            inside &= value <= self._hi32[axis]
-        return inside
 
     def _project(self, xyz: np.ndarray, intensity: np.ndarray, rho: np.ndarray,
                  phi: np.ndarray, rows: np.ndarray, in_grid: np.ndarray | None,
@@ -168,12 +168,6 @@ def _project_points(rows: np.ndarray, x: np.ndarray, y: np.ndarray, z: np.ndarra
         features[j, 6], features[j, 7], features[j, 8] = x[i], y[i], intensity[i]
         cell_key[j] = index[j, 0] * phi_bins + index[j, 1]
         voxel_key[j] = cell_key[j] * z_bins + index[j, 2]
-
-
-def _polar(xyz: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """float32 rho and phi, in the reference's float32 steps."""
-    x, y = xyz[:, 0], xyz[:, 1]
-    return np.sqrt(x * x + y * y), np.arctan2(y, x)
 
 
 def float32_bound(bound: float, lower: bool) -> np.float32:

@@ -55,9 +55,10 @@ class Predictor(Protocol):
     name: str
     device: str
 
-    def predict(self, proj: PolarProjection, xyz: np.ndarray,
+    def predict(self, proj: PolarProjection,
                 channels: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """(label uint8 [M] 0/1, moving probability float32 [M]) for M in-grid points."""
+        """(label uint8 [M] 0/1, moving probability float32 [M]) for the M in-grid points of
+        ``proj`` (``proj.xyz``: their coordinates)."""
         ...
 
 
@@ -74,7 +75,7 @@ class NetworkPredictor:
         self.device = self.model.device
         self._dev = torch.device(self.device)
 
-    def predict(self, proj: PolarProjection, xyz: np.ndarray,
+    def predict(self, proj: PolarProjection,
                 channels: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         dev = self._dev
         feat = torch.from_numpy(proj.features).to(dev)
@@ -246,7 +247,7 @@ class Segmenter:
         in_grid = channels if len(pending.sel) == len(channels) else rows_of(channels, pending.sel)
         t1 = t0
         if len(point_idx):
-            pred, prob = self.predictor.predict(proj, rows_of(scan.xyz, point_idx), in_grid)
+            pred, prob = self.predictor.predict(proj, in_grid)
             unscored = ~np.isfinite(prob)
             if unscored.any():  # never a 0/1 label without a probability
                 pred = np.where(unscored, LABEL_UNKNOWN, pred).astype(np.uint8)

@@ -77,8 +77,8 @@ class _AllMoving:
     def __init__(self, cfg) -> None:
         self.cfg, self.name, self.device = cfg, "all-moving", "cpu"
 
-    def predict(self, proj, xyz, channels):
-        return np.ones(len(xyz), np.uint8), np.full(len(xyz), 0.8, np.float32)
+    def predict(self, proj, channels):
+        return np.ones(len(channels), np.uint8), np.full(len(channels), 0.8, np.float32)
 
 
 def test_segmenter_gates_shape_only_guesses_and_counts_them():

@@ -36,8 +36,8 @@ class StaticPredictor:
     def __init__(self, cfg: MotionBEVConfig) -> None:
         self.cfg = cfg
 
-    def predict(self, proj, xyz, channels):
-        return np.zeros(len(xyz), np.uint8), np.zeros(len(xyz), np.float32)
+    def predict(self, proj, channels):
+        return np.zeros(len(channels), np.uint8), np.zeros(len(channels), np.float32)
 
 
 class ScriptedPoses:

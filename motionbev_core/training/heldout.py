@@ -56,10 +56,10 @@ class _Tee:
         self.cfg, self.name, self.device = network.cfg, network.name, network.device
         self.side: list[np.ndarray] = []
 
-    def predict(self, proj, xyz, channels):
+    def predict(self, proj, channels):
         if self.baseline is not None:
-            self.side.append(self.baseline.predict(proj, xyz, channels)[0])
-        return self.network.predict(proj, xyz, channels)
+            self.side.append(self.baseline.predict(proj, channels)[0])
+        return self.network.predict(proj, channels)
 
 
 class Tally:
