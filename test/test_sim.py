@@ -411,6 +411,30 @@ def test_every_road_user_kind_appears_and_moves_with_its_class():
     assert large_near >= 3   # long vehicles passing close alongside
 
 
+def test_vehicles_queue_beside_the_waiting_ego_and_pull_away():
+    """While the ego waits at the stop line, vehicles stand in the other lanes of its direction
+    within a few metres of its side and then move off, or a truck / bus is parked beside it."""
+    queued = moved_off = parked_large = 0
+    for seed in range(8):
+        scn = _scenario(60, seed, "stop_and_go")
+        times = np.arange(0.0, 6.0, 0.1)
+        ego, _, ego_v, _ = scn.ego.state(times)
+        waiting = ego_v < 1e-6
+        assert waiting.sum() >= 10
+        for a in scn.agents:
+            xy, _, v, _ = a.motion.state(times)
+            beside = waiting & (np.hypot(*(xy - ego).T) < 7.0) & (v < MOVING_SPEED)
+            if beside.sum() >= 5:
+                queued += 1
+                moved_off += bool((v[~waiting] > MOVING_SPEED).any())
+        stop_xy = ego[waiting][0]
+        large = np.isin(scn.semantic[scn.static.owner], LARGE_VEHICLES)
+        near = np.hypot(*(scn.static.center[:, :2] - stop_xy).T) < 7.0
+        parked_large += bool((large & near).any())
+    assert queued >= 2 and moved_off >= 1
+    assert parked_large >= 2
+
+
 def test_highway_is_fast_and_without_pedestrians():
     scn = _scenario(30, 4, "highway")
     v = scn.ego.profile.speed(np.arange(0.0, 3.0, 0.1))

@@ -22,6 +22,12 @@ splits:
     frames: 50
     families: {cruise: 0.4, stop_and_go: 0.35, highway: 0.25}
     sensors: {hdl64: 0.3, vlp16: 0.15, vlp32: 0.2, os1-128: 0.25, livox-avia: 0.1}
+  train3:            # round 2, session 6: stops with vehicles queueing in the neighbouring
+    seed: 1200       # lanes (sim/traffic.py queue_beside): large shapes standing 1-4 m beside
+    sequences: 16    # a waiting ego, which the earlier models labelled moving
+    frames: 40
+    families: {stop_and_go: 0.75, cruise: 0.25}
+    sensors: {hdl64: 0.45, vlp16: 0.15, vlp32: 0.2, os1-128: 0.2}
   val:
     seed: 2000
     sequences: 3

@@ -27,6 +27,7 @@ from motionbev_core.sim.traffic import (
     ego_followers,
     passers,
     pedestrians,
+    queue_beside,
     road_users,
 )
 
@@ -352,6 +353,7 @@ def build_scenario(duration_s: float, seed: int, scenario: str | None = None) ->
             crossers(b, main, cross, (t_stop - 1.0, max(t_stop, t_go - 3.0)),
                      int(rng.integers(2, 7)))
             cross_traffic(b, main, cross, (t_stop, t_go), stopped_ego=True)
+            queue_beside(b, main, float(path.xy[1, 1]), (t_stop, t_go))
         else:
             t_pass = float(times[np.argmin(np.abs(xy[:, 0] - cross.offset))])
             crossers(b, main, cross, (-3.0, duration_s), int(rng.integers(1, 5)))

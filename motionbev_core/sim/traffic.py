@@ -70,6 +70,30 @@ def passers(b: Builder, road: Road, ego_lateral: float, ego_speed: np.ndarray,
                                    _ego_along(b, road, t_pass) + rng.uniform(-3.0, 3.0)))
 
 
+def queue_beside(b: Builder, road: Road, ego_lateral: float, stop: tuple[float, float]) -> None:
+    """While the ego waits at the stop line (``stop``: from, until): vehicles, many of them
+    long, stop in the other lanes of its direction 1-4 m from its side (a queue at the lights)
+    and pull away around when it does; where the road has parking, a truck or bus may stand
+    at the kerb beside it. Large shapes close by that do not move by themselves."""
+    rng = b.rng
+    t0, t1 = stop
+    along = _ego_along(b, road, max(t0, float(b.times[0])))
+    for lane in range(road.lanes):
+        lateral = road.lane(1, lane)
+        if abs(lateral - ego_lateral) <= 1.0 or rng.random() < 0.2:
+            continue
+        t_stop = t0 + rng.uniform(-1.5, 0.5)
+        wait = max(0.5, t1 - t_stop + rng.uniform(-1.0, 1.5))
+        profile = stop_go(rng.uniform(3.0, 10.0), t_stop, wait, rng.uniform(1.5, 3.5),
+                          rng.uniform(1.0, 2.5), rng.uniform(4.0, 10.0))
+        b.agent(vehicle_kind(rng, large=0.6),
+                along_motion(road, 1, lateral, profile, t_stop, along + rng.uniform(-6.0, 4.0)))
+    if road.parking and rng.random() < 0.6:
+        lateral = road.right(1) * (road.half_width - 1.25 + rng.uniform(-0.12, 0.12))
+        b.thing(str(rng.choice(["truck", "bus"])),
+                *road.point(along + rng.uniform(-6.0, 6.0), lateral), road.heading(1))
+
+
 def _sidewalk_lateral(b: Builder, road: Road, side: int) -> float:
     return side * (road.half_width + b.rng.uniform(1.15, b.grid.sidewalk - 0.35))
 

@@ -19,8 +19,10 @@ import argparse
 import json
 from collections import defaultdict
 from pathlib import Path
+from typing import Any
 
 import numpy as np
+import yaml
 
 from motionbev_core.baseline import BaselinePredictor
 from motionbev_core.config import MotionBEVConfig, load_preset
@@ -104,17 +106,18 @@ class Tally:
         return out
 
 
-def runtime_for(mode: str) -> MotionBEVConfig:
-    """The runtime config of the bundled models: the hdl64 preset (the models' own grid)."""
-    return load_preset("hdl64").with_overrides(motion={"mode": mode})
+def runtime_for(mode: str, gate: dict[str, Any] | None = None) -> MotionBEVConfig:
+    """The runtime config of the bundled models: the hdl64 preset (the models' own grid), with
+    ``gate`` fields overridden."""
+    return load_preset("hdl64").with_overrides(motion={"mode": mode}, gate=gate or {})
 
 
 def evaluate_sequence(seq_dir: Path, tags: list[str], models: dict[str, Path],
-                      tallies: dict[str, Tally]) -> None:
+                      tallies: dict[str, Tally], gate: dict[str, Any] | None = None) -> None:
     """Score every model (and the baseline of delayed / no-delay) on one sequence."""
     seq = KittiSequence(seq_dir)
     for mode, path in models.items():
-        cfg = runtime_for(mode)
+        cfg = runtime_for(mode, gate)
         base = BaselinePredictor(cfg) if mode in ("delayed", "no_delay") else None
         tee = _Tee(NetworkPredictor(cfg, path), base)
         seg = Segmenter(cfg, predictor=tee)
@@ -140,8 +143,11 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--out", type=Path, default=None)
     parser.add_argument("--sequences", nargs="+", help="only these sequence names")
     parser.add_argument("--manifest", type=Path, help="default: SPLIT/manifest.json")
+    parser.add_argument("--gate", action="append", default=[], metavar="FIELD=VALUE",
+                        help="override a motion-evidence gate field (repeat), e.g. dilate=0")
     args = parser.parse_args(argv)
     models = dict(m.split("=", 1) for m in args.model)
+    gate = {k: yaml.safe_load(v) for k, v in (g.split("=", 1) for g in args.gate)}
     manifest = json.loads((args.manifest or args.split / "manifest.json").read_text())
     if args.sequences:
         manifest = [e for e in manifest if e["name"] in args.sequences]
@@ -149,7 +155,7 @@ def main(argv: list[str] | None = None) -> None:
     for e in manifest:
         tags = ["all", f"sensor {e['sensor']}", f"family {e['family']}"]
         evaluate_sequence(args.split / "sequences" / e["name"], tags,
-                          {k: Path(v) for k, v in models.items()}, tallies)
+                          {k: Path(v) for k, v in models.items()}, tallies, gate)
         print(f"{e['name']} {e['family']} {e['sensor']}: " + ", ".join(
             f"{k} {100 * (tallies[k].iou('all') or 0):.1f}" for k in sorted(tallies)), flush=True)
         if args.out is not None:   # after every sequence, so a cut-short run leaves its numbers
