@@ -225,7 +225,7 @@ def test_in_process_no_delay_pairs_poses_by_stamp(models):
         pushed = _recording_push(node.node)
         clouds = part.publisher(PointCloud2, "/points")
         odom = part.publisher(Odometry, "/odom")
-        part.wait_connected([clouds, odom], OUTPUTS)
+        part.wait_connected([clouds, odom], OUTPUTS, peer=node)
         published_after = {j: j + 1 for j in range(0, n, 2)} | {n - 1: n - 1}
         for k, cloud in enumerate(seq.clouds):
             clouds.publish(cloud)
@@ -273,7 +273,7 @@ def test_kiss_icp_without_odometry(models):
     part = _participant(domain, odometry=True)
     try:
         clouds = part.publisher(PointCloud2, "/points")
-        part.wait_connected([clouds], OUTPUTS + ("/motionbev/odometry",))
+        part.wait_connected([clouds], OUTPUTS + ("/motionbev/odometry",), peer=node)
         assert node.node.count_subscribers("/odom") == 0
         assert clouds.get_subscription_count() == 1
         publish_sequence(clouds, seq.clouds)
@@ -314,7 +314,7 @@ def test_bad_messages_are_counted_and_the_node_goes_on(models, capfd):
     try:
         clouds = part.publisher(PointCloud2, "/points")
         odom = part.publisher(Odometry, "/odom")
-        part.wait_connected([clouds, odom], OUTPUTS)
+        part.wait_connected([clouds, odom], OUTPUTS, peer=node)
         bad_odom = odometry_msg(np.eye(4), seq.stamps[0] + 7)
         bad_odom.pose.pose.orientation.w = 0.0                              # zero quaternion
         stats = node.node.stats.totals
@@ -369,7 +369,7 @@ def test_stamp_going_back_restarts_the_window(models, capfd):
     try:
         clouds = part.publisher(PointCloud2, "/points")
         odom = part.publisher(Odometry, "/odom")
-        part.wait_connected([clouds, odom], OUTPUTS)
+        part.wait_connected([clouds, odom], OUTPUTS, peer=node)
         publish_sequence(clouds, seq.clouds, odom, seq.odometry)
         # Let the worker catch up first: a restarted pose buffer would strand queued old scans.
         part.wait_for(lambda: node.node.stats.totals["frames_out"] == K - DELAY, 30)
@@ -403,7 +403,7 @@ def test_motion_bev_debug_image(models):
     try:
         clouds = part.publisher(PointCloud2, "/points")
         odom = part.publisher(Odometry, "/odom")
-        part.wait_connected([clouds, odom], OUTPUTS)
+        part.wait_connected([clouds, odom], OUTPUTS, peer=node)
         publish_sequence(clouds, seq.clouds, odom, seq.odometry)
         part.wait_for(lambda: len(part.messages("/motionbev/motion_bev")) >= len(seq.clouds), 30)
         images = part.messages("/motionbev/motion_bev")

@@ -77,7 +77,7 @@ def _drive(tiny_model, node_kwargs=None, frames: int = FRAMES, odometry: bool = 
         part.subscribe(Odometry, "/motionbev/odometry")
         clouds = part.publisher(PointCloud2, "/points")
         odom = part.publisher(Odometry, "/odom")
-        part.wait_connected([clouds, odom] if odometry else [clouds], [LABELED])
+        part.wait_connected([clouds, odom] if odometry else [clouds], [LABELED], peer=node)
         publish_sequence(clouds, seq.clouds, odom if odometry else None,
                          seq.odometry if odometry else ())
         assert part.wait_for(lambda: len(part.messages(LABELED)) >= frames, 60)

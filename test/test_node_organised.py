@@ -45,7 +45,7 @@ def test_labeled_keeps_the_input_height_and_width(tiny_model):
         for topic in TOPICS:
             part.subscribe(PointCloud2, topic)
         clouds, odom = part.publisher(PointCloud2, "/points"), part.publisher(Odometry, "/odom")
-        part.wait_connected([clouds, odom], TOPICS)
+        part.wait_connected([clouds, odom], TOPICS, peer=node)
         publish_sequence(clouds, clouds_in, odom, seq.odometry)
         assert part.wait_for(lambda: all(len(part.messages(t)) == 3 for t in TOPICS), 60)
     finally:

@@ -43,7 +43,7 @@ def test_every_preset_labels_with_the_bundled_model(preset, mode):
         grid = node.node.segmenter.cfg.grid
         part.subscribe(PointCloud2, LABELED)
         clouds, odom = part.publisher(PointCloud2, "/points"), part.publisher(Odometry, "/odom")
-        part.wait_connected([clouds, odom], [LABELED])
+        part.wait_connected([clouds, odom], [LABELED], peer=node)
         publish_sequence(clouds, seq.clouds, odom, seq.odometry)
         expected = FRAMES - node.node.segmenter.delay_frames
         assert part.wait_for(lambda: len(part.messages(LABELED)) >= expected, 60)

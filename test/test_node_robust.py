@@ -53,7 +53,7 @@ def _run(node_params: dict, clouds: list[PointCloud2], wait_for: int, timeout: f
         if patch is not None:
             patch(node.node)
         pub = part.publisher(PointCloud2, "/points")
-        part.wait_connected([pub], (LABELED,))
+        part.wait_connected([pub], (LABELED,), peer=node)
         publish_sequence(pub, clouds)
         part.wait_for(lambda: len(part.messages(LABELED)) >= wait_for, timeout)
         time.sleep(0.5)

@@ -82,7 +82,7 @@ def outputs(tiny_model) -> dict[str, list[np.ndarray]]:
         for topic in TOPICS.values():
             part.subscribe(PointCloud2, topic)
         clouds, odom = part.publisher(PointCloud2, "/points"), part.publisher(Odometry, "/odom")
-        part.wait_connected([clouds, odom], TOPICS.values())
+        part.wait_connected([clouds, odom], TOPICS.values(), peer=node)
         publish_sequence(clouds, [_with_no_returns(c, r) for c, r in zip(seq.clouds, seq.records,
                                                                           strict=True)],
                          odom, seq.odometry)

@@ -207,14 +207,20 @@ class Participant(Spinner):
         return predicate()
 
     def wait_connected(self, publishers: Iterable[Any], topics: Iterable[str],
-                       timeout: float = 20.0, node: subprocess.Popen | None = None) -> None:
+                       timeout: float = 20.0, node: subprocess.Popen | None = None,
+                       peer: InProcessNode | None = None) -> None:
         """Until every publisher has a subscriber and every subscribed topic a publisher.
 
         With ``node`` (a node subprocess), fail at once with its output if it exits meanwhile.
+        With ``peer`` (an in-process node), also until its publishers on ``topics`` see a
+        subscriber: discovery matches each side on its own, and a volatile writer that has not
+        matched this reader yet drops what it publishes (the first label, under load).
         """
         pubs, topics = list(publishers), list(topics)
+        writers = [] if peer is None else [w for w in peer.node.publishers
+                                           if w.topic_name in topics]
         ok = self.wait_for(lambda: (node is not None and node.poll() is not None)
-                           or (all(p.get_subscription_count() > 0 for p in pubs)
+                           or (all(p.get_subscription_count() > 0 for p in pubs + writers)
                                and all(self._subs[t].get_publisher_count() > 0 for t in topics)),
                            timeout)
         if node is not None and node.poll() is not None:
