@@ -17,6 +17,7 @@ from motionbev_core.errors import ScanError
 from motionbev_core.motion_kernels import JIT_OPTIONS
 
 FEATURE_NAMES = ("off_rho", "off_phi", "off_z", "rho", "phi", "z", "x", "y", "intensity")
+_XYZ_COLUMNS = [FEATURE_NAMES.index(name) for name in ("x", "y", "z")]
 # Intensity range of the data the models are trained on (KITTI's and the simulator's scale).
 INTENSITY_RANGE = (0.0, 1.0)
 
@@ -34,7 +35,7 @@ class PolarProjection:
     @property
     def xyz(self) -> np.ndarray:
         """float32 [M, 3]: the projected points themselves (their x, y, z features)."""
-        return self.features[:, [6, 7, 5]]
+        return self.features[:, _XYZ_COLUMNS]
 
 
 def clean_intensity(values: np.ndarray) -> tuple[np.ndarray, int]:

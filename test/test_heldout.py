@@ -8,7 +8,7 @@ import pytest
 from motionbev_core.errors import ConfigError
 from motionbev_core.scan import LABEL_MOVING, LABEL_UNKNOWN
 from motionbev_core.sim.classes import BUILDING, BUS, CAR, MOVING_CLASS
-from motionbev_core.training.heldout import Tally, runtime_for
+from motionbev_core.training.heldout import Tally, main, runtime_for
 
 
 def test_tally_splits_counts_by_band_and_group():
@@ -33,3 +33,10 @@ def test_gate_fields_can_be_overridden_and_unknown_ones_are_refused():
     assert runtime_for("no_delay").gate == runtime_for("delayed").gate
     with pytest.raises(ConfigError, match="gate.dilat"):
         runtime_for("delayed", {"dilat": 0})
+
+
+def test_arguments_without_a_value_are_a_usage_error(capsys, tmp_path):
+    with pytest.raises(SystemExit) as exit_:
+        main([str(tmp_path), "--model", "delayed=m.pt", "--gate", "dilate"])
+    assert exit_.value.code == 2
+    assert "expected NAME=VALUE, got 'dilate'" in capsys.readouterr().err

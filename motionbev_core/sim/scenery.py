@@ -211,7 +211,7 @@ def _street_furniture(b: Builder, style: Style, road: Road, side: int, a0: float
             kind = vehicle_kind(rng, large=style.parked_large)
             slot = 13.0 if kind == "bus" else 10.0 if kind == "truck" else rng.uniform(5.3, 7.0)
             if rng.random() < occupancy:
-                lateral = side * (hw - 1.25 + rng.uniform(-0.12, 0.12))
+                lateral = road.parking_lateral(side, rng.uniform(-0.12, 0.12))
                 yaw = road.heading(int(rng.choice([1, -1]))) + rng.normal(0.0, 0.02)
                 b.thing(kind, *road.point(a + slot / 2, lateral), yaw)
             a += slot

@@ -69,6 +69,11 @@ class Road:
         """Sign of the lateral coordinate on the right of travel (right-hand traffic)."""
         return -direction if self.axis == 0 else direction
 
+    def parking_lateral(self, side: int, jitter: float = 0.0) -> float:
+        """Lateral offset of a parked vehicle's centre on ``side`` (+1 / -1): the parking strip's
+        centre line, ``jitter`` m further out."""
+        return side * (self.half_width - 1.25 + jitter)
+
     def lane(self, direction: int, index: int) -> float:
         """Lateral offset of a lane centre (index 0 next to the centre line)."""
         return self.right(direction) * (index + 0.5) * self.lane_width

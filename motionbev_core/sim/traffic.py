@@ -77,7 +77,7 @@ def queue_beside(b: Builder, road: Road, ego_lateral: float, stop: tuple[float, 
     at the kerb beside it. Large shapes close by that do not move by themselves."""
     rng = b.rng
     t0, t1 = stop
-    along = _ego_along(b, road, max(t0, float(b.times[0])))
+    along = _ego_along(b, road, t0)
     for lane in range(road.lanes):
         lateral = road.lane(1, lane)
         if abs(lateral - ego_lateral) <= 1.0 or rng.random() < 0.2:
@@ -89,7 +89,7 @@ def queue_beside(b: Builder, road: Road, ego_lateral: float, stop: tuple[float, 
         b.agent(vehicle_kind(rng, large=0.6),
                 along_motion(road, 1, lateral, profile, t_stop, along + rng.uniform(-6.0, 4.0)))
     if road.parking and rng.random() < 0.6:
-        lateral = road.right(1) * (road.half_width - 1.25 + rng.uniform(-0.12, 0.12))
+        lateral = road.parking_lateral(road.right(1), rng.uniform(-0.12, 0.12))
         b.thing(str(rng.choice(["truck", "bus"])),
                 *road.point(along + rng.uniform(-6.0, 6.0), lateral), road.heading(1))
 

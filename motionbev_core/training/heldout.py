@@ -146,6 +146,9 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--gate", action="append", default=[], metavar="FIELD=VALUE",
                         help="override a motion-evidence gate field (repeat), e.g. dilate=0")
     args = parser.parse_args(argv)
+    bad = [a for a in args.model + args.gate if "=" not in a]
+    if bad:
+        parser.error(f"expected NAME=VALUE, got {bad[0]!r}")
     models = dict(m.split("=", 1) for m in args.model)
     gate = {k: yaml.safe_load(v) for k, v in (g.split("=", 1) for g in args.gate)}
     manifest = json.loads((args.manifest or args.split / "manifest.json").read_text())

@@ -214,7 +214,8 @@ class Participant(Spinner):
         With ``node`` (a node subprocess), fail at once with its output if it exits meanwhile.
         With ``peer`` (an in-process node), also until its publishers on ``topics`` see a
         subscriber: discovery matches each side on its own, and a volatile writer that has not
-        matched this reader yet drops what it publishes (the first label, under load).
+        matched this reader yet does not deliver to it (a first label lost once under load fits
+        this; not reproduced).
         """
         pubs, topics = list(publishers), list(topics)
         writers = [] if peer is None else [w for w in peer.node.publishers
