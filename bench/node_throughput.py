@@ -9,7 +9,8 @@ backwards (poses stay continuous) for ``--duration`` s at ``--rate`` Hz, each cl
 the wall clock when it is published and followed by its odometry. Per mode a fresh node is
 started as the tests start it (the console script next to this interpreter, else
 ``python -m motionbev_ros.node``; loopback DDS, its own domain) and this process subscribes to
-``/motionbev/labeled``. Reported per mode:
+``/motionbev/labeled`` (with ``--all-outputs`` also to ``~/moving`` and ``~/static``, which the
+node builds only while something subscribes). Reported per mode:
 
 - scans in (published), labelled (received), dropped (published - labelled - the scans still in
   the delayed window at the end), the node's own ``dropped_queue`` counter;
@@ -17,7 +18,7 @@ started as the tests start it (the console script next to this interpreter, else
   that scan itself, for delayed the one N-1 scans later), p50 / p90 / max;
 - label age: receipt - stamp of the labelled scan, p50;
 - the node's CPU (percent of one core, over the stream) and peak RSS (VmHWM);
-- the node's own stage timings (decode, pose, preprocess, features, network, gate, publish,
+- the node's own stage timings (decode, pose, preprocess, features, encode, network, gate, publish,
   total: the ``*_ms`` means of its ``/diagnostics`` periods during the stream, median over the
   periods).
 """
@@ -58,7 +59,8 @@ from motionbev_ros.cloud_factory import rclpy_cloud  # noqa: E402
 from motionbev_ros.spin import spin_in_thread  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[1]
-STAGES = ("decode", "pose", "preprocess", "features", "network", "gate", "publish", "total")
+STAGES = ("decode", "pose", "preprocess", "features", "encode", "network", "gate", "publish",
+          "total")
 NODE = "/motionbev"
 QOS = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
 RECORD = np.dtype({"names": ["x", "y", "z", "intensity", "ring", "time"],
@@ -84,6 +86,7 @@ class ModeResult:
     cpu_percent: float = 0.0
     rss_peak_mb: float = 0.0
     stage_ms: dict[str, float] = field(default_factory=dict)
+    missing: list[int] = field(default_factory=list)   # stream indices never labelled
 
     @property
     def dropped(self) -> int:
@@ -157,7 +160,9 @@ def start_node(domain_id: int, params: dict[str, object]) -> subprocess.Popen:
 class Bench:
     """This process's participant: publishes the stream, collects labelled clouds."""
 
-    def __init__(self, domain_id: int) -> None:
+    def __init__(self, domain_id: int, all_outputs: bool = False) -> None:
+        """``all_outputs``: also subscribe to ~/moving and ~/static (the node builds a cloud
+        only while it has a subscriber: parameter ``lazy_outputs``)."""
         self.context = Context()
         rclpy.init(context=self.context, domain_id=domain_id,
                    signal_handler_options=rclpy.signals.SignalHandlerOptions.NO)
@@ -171,6 +176,9 @@ class Bench:
         self.labeled_sub = self.node.create_subscription(PointCloud2, f"{NODE}/labeled",
                                                          self._on_labeled, QOS)
         self.node.create_subscription(DiagnosticArray, "/diagnostics", self._on_diag, 10)
+        self.other_subs = [self.node.create_subscription(PointCloud2, f"{NODE}/{name}",
+                                                         lambda msg: None, QOS)
+                           for name in (("moving", "static") if all_outputs else ())]
         self.executor = SingleThreadedExecutor(context=self.context)
         self.executor.add_node(self.node)
         self._thread = spin_in_thread(self.executor, self.context)
@@ -198,7 +206,8 @@ class Bench:
                 raise SystemExit(f"the node exited with {node.returncode}: "
                                  f"{node.stderr.read() if node.stderr else ''}")
             if (self.cloud_pub.get_subscription_count() and self.odom_pub.get_subscription_count()
-                    and self.labeled_sub.get_publisher_count()):
+                    and all(sub.get_publisher_count()
+                            for sub in [self.labeled_sub, *self.other_subs])):
                 return
             time.sleep(0.1)
         raise SystemExit(f"no DDS match with the node within {timeout} s")
@@ -229,7 +238,7 @@ def paced(items: list[int], rate: float, start_ns: int) -> Iterator[tuple[int, i
 def run_mode(mode: str, frames: list[Frame], msgs: list[PointCloud2], args: argparse.Namespace,
              params: dict[str, object]) -> ModeResult:
     domain = free_domain_id()
-    bench = Bench(domain)
+    bench = Bench(domain, args.all_outputs)
     models = dict(item.split("=", 1) for item in args.model)
     node = start_node(domain, {"mode": mode, **params,
                                **({"model_path": models[mode]} if mode in models else {})})
@@ -258,15 +267,18 @@ def run_mode(mode: str, frames: list[Frame], msgs: list[PointCloud2], args: argp
         with bench._lock:
             received = list(bench.received)
             result.stage_ms = {k: float(np.median(v)) for k, v in bench.stage_ms.items()}
+        labelled = set()
         for stamp, receipt in received:
             k = published.get(stamp)
             if k is None:
                 continue       # a warm-up or stray message
+            labelled.add(k)
             result.labelled += 1
             completing = publish_ns[min(k + delay, count - 1)]
             result.latency_ms.append((receipt - completing) / 1e6)
             result.age_ms.append((receipt - stamp) / 1e6)
         result.node_dropped = bench.dropped_queue
+        result.missing = sorted(set(range(result.expected)) - labelled)
     finally:
         if node.poll() is None:
             node.send_signal(2)
@@ -307,6 +319,8 @@ def main() -> None:
     parser.add_argument("--drain", type=float, default=3.0, help="s after the last scan")
     parser.add_argument("--model", action="append", default=[], metavar="MODE=PATH",
                         help="model file for a mode (default: the bundled one)")
+    parser.add_argument("--all-outputs", action="store_true",
+                        help="subscribe to ~/moving and ~/static too (else ~/labeled only)")
     parser.add_argument("-p", dest="params", action="append", default=[],
                         help="node parameter key=value (repeatable), e.g. -p num_threads=1")
     args = parser.parse_args()
@@ -316,7 +330,8 @@ def main() -> None:
     msgs = [encode(f.records, {}, header(0, "lidar"), rclpy_cloud) for f in frames]
     print(f"{len(frames)} simulated HDL-64 sweeps, median {points:,} points, {args.rate:g} Hz for "
           f"{args.duration:g} s per mode, node params {params or 'defaults'}, "
-          f"{os.cpu_count()} CPUs\n")
+          f"{os.cpu_count()} CPUs, subscribed: labeled"
+          f"{', moving, static' if args.all_outputs else ''}\n")
     results = [run_mode(mode, frames, msgs, args, params) for mode in args.modes]
     print("| mode | scans in | labelled | dropped | node dropped_queue | latency p50 / p90 / max "
           "ms | label age p50 ms | node CPU % | node RSS peak MB |")
@@ -332,6 +347,10 @@ def main() -> None:
     for r in results:
         print(f"| {r.mode} | " + " | ".join(f"{r.stage_ms.get(k, float('nan')):.1f}"
                                             for k in stages) + " |")
+    for r in results:
+        if r.missing:
+            print(f"{r.mode}: scans never labelled, by index in the stream: "
+                  f"{', '.join(map(str, r.missing))}")
     print("\nsummary: " + "; ".join(
         f"{r.mode} {r.labelled}/{r.expected} labelled, {r.dropped} dropped, latency p50 "
         f"{percentile(r.latency_ms, 50):.0f} ms" for r in results))

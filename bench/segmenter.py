@@ -9,8 +9,10 @@ tune: :mod:`motionbev_core.allocator`.)
 For each architecture: a model file (the bundled delayed one for motionbev-lite and
 motionbev-rt, else random weights: timing does not depend on the weights) runs in a Segmenter
 over a simulated street (delayed mode, 8 motion channels). Stages come from Result.timings_ms
-(features = MotionWindow, preprocess = PolarGrid projection, network = the TorchScript forward,
-gate = the motion-evidence gate); the network is then split into PointNet (+ column max,
+(features = MotionWindow, preprocess = PolarGrid projection, encode = the PointNet and its
+column max, which a pipeline runs when the scan arrives, network = the rest: the motion column
+max, the dense network and the per-point logits, gate = the motion-evidence gate); the network
+is then split into PointNet (+ column max,
 compression, scatter), U-Net and head with the eager module on the same scan. Also prints
 parameters and FLOPs (torch.utils.flop_counter). The first ``--warmup`` frames are pushed once,
 untimed, before the timed pass: the first real scans fault their buffers' pages in (the first
@@ -39,7 +41,12 @@ from motionbev_core import allocator
 from motionbev_core.config import load_preset
 from motionbev_core.model.arch import get_preset
 from motionbev_core.model.modelfile import config_for_arch, export_model
-from motionbev_core.model.network import MotionBEVNet, occupied_columns, scatter_image
+from motionbev_core.model.network import (
+    MotionBEVNet,
+    column_max,
+    occupied_columns,
+    scatter_image,
+)
 from motionbev_core.scan import Scan
 from motionbev_core.segmenter import WEIGHTS_DIR, Segmenter
 from motionbev_core.sim.sequence import SimFrame, simulate_sequence
@@ -66,12 +73,11 @@ def split_network(net: MotionBEVNet, feat: torch.Tensor, motion: torch.Tensor,
     """ms of PointNet (+pooling, compression, scatter), U-Net and head, eager, one scan."""
     h, w = net.grid_rho, net.grid_phi
     t0 = time.perf_counter()
-    key = index[:, 0] * w + index[:, 1]
-    columns, inverse = occupied_columns(key, h * w)
+    columns, inverse = occupied_columns(index[:, 0] * w + index[:, 1], h * w)
     n = columns.numel()
-    pooled, motion_max = net.pooled_point_features(feat, motion, inverse, n)
+    pooled = net.pooled_point_features(feat, inverse, n) + net.pt_model_in.out.bias
     appearance = scatter_image(net.fea_compression(pooled), columns, 1, h, w)
-    motion_image = scatter_image(motion_max, columns, 1, h, w)
+    motion_image = scatter_image(column_max(motion, inverse, n), columns, 1, h, w)
     t1 = time.perf_counter()
     unet = net.BEV_model.network
     outc, unet.outc = unet.outc, torch.nn.Identity()
@@ -189,15 +195,17 @@ def main() -> None:
             row.update({k: float(np.median([s[k] for s in split])) for k in split[0]})
             row["push_wall_p90"] = float(np.percentile(wall, 90))
             rows.append((arch_name, source, params, counter.get_total_flops(), row))
-    cols = ["features", "preprocess", "pointnet", "unet", "head", "network", "gate", "total"]
+    cols = ["features", "preprocess", "encode", "network", "gate", "total", "pointnet", "unet",
+            "head"]
     print("| model | weights | params | GFLOP | " + " | ".join(cols) + " | total p90 |")
     print("|---" * (len(cols) + 5) + "|")
     for name, source, params, flops, row in rows:
         vals = " | ".join(f"{row[c]:.1f}" for c in cols)
         print(f"| {name} | {source} | {params:,} | {flops / 1e9:.1f} | {vals} | "
               f"{row['push_wall_p90']:.1f} |")
-    print("\nms per frame, medians. features/preprocess/network/gate/total: Segmenter stages of "
-          "the TorchScript model and the motion-evidence gate; pointnet/unet/head: eager split "
+    print("\nms per frame, medians. features/preprocess/encode/network/gate/total: Segmenter "
+          "stages (encode + network = the network, split as the node's pipeline runs it) "
+          "and the motion-evidence gate; pointnet/unet/head: eager split "
           "of the network on one scan.")
 
 

@@ -41,6 +41,7 @@
     publish_labeled: true           # ~/labeled: all points and fields + label + moving_prob
     publish_moving: true            # ~/moving
     publish_static: true            # ~/static
+    lazy_outputs: true              # build a cloud only while it has a subscriber (dynamic)
     publish_motion_bev: false       # ~/motion_bev debug image (32FC1, rho x phi bins)
     static_includes_out_of_range: true  # ~/static keeps finite points outside the grid (dynamic)
     diagnostics_period_s: 1.0       # /diagnostics report period

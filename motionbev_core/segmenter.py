@@ -13,7 +13,7 @@ import time
 from collections import deque
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Protocol
+from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 import torch
@@ -23,6 +23,8 @@ from motionbev_core.errors import ModelConfigError, PoseError
 from motionbev_core.evidence import EvidenceGate
 from motionbev_core.evidence import warm_up as warm_up_gate
 from motionbev_core.grid import PolarGrid, PolarProjection, clean_intensity
+from motionbev_core.model.columns import column_max, occupied_columns, point_margins
+from motionbev_core.model.columns import warm_up as warm_up_columns
 from motionbev_core.model.modelfile import (
     LoadedModel,
     geometry_changes,
@@ -62,8 +64,41 @@ class Predictor(Protocol):
         ...
 
 
+@runtime_checkable
+class StagedPredictor(Predictor, Protocol):
+    """A predictor with a stage that needs no motion channels: :meth:`encode` runs it when a
+    scan arrives (in :meth:`Segmenter.prepare`, the first half of a pipeline), and
+    :meth:`predict_encoded` finishes once the scan's channels are complete."""
+
+    def encode(self, proj: PolarProjection) -> Any:
+        """The motion-free stage of ``proj``'s in-grid points (None: nothing to stage)."""
+        ...
+
+    def predict_encoded(self, proj: PolarProjection, channels: np.ndarray,
+                        encoded: Any) -> tuple[np.ndarray, np.ndarray]:
+        """``predict`` from the output of :meth:`encode` on the same ``proj``."""
+        ...
+
+
+@dataclass
+class EncodedScan:
+    """The motion-free part of a scan's network input (:meth:`NetworkPredictor.encode`)."""
+
+    columns: np.ndarray    # int64 [U]: the occupied BEV columns (i_rho * phi_bins + i_phi)
+    inverse: np.ndarray    # int64 [M]: each in-grid point's position in ``columns``
+    pooled: np.ndarray     # float32 [U, D]: column max of the model's point features
+
+
 class NetworkPredictor:
-    """The TorchScript model file, on the configured device and thread count."""
+    """The TorchScript model file, on the configured device and thread count.
+
+    On CPU, with a file that exports ``point_features`` / ``column_logits`` (every file this
+    version writes; ``motionbev upgrade-model`` re-scripts older ones), a staged predictor: the
+    PointNet and its column max run in :meth:`encode` when a scan arrives, the column max of the
+    motion channels, the dense network and the per-point logits in :meth:`predict_encoded`, and
+    the per-point scatter and gather are compiled loops (``model.columns``). Otherwise the
+    whole forward runs at the end. Both give the same labels and probabilities.
+    """
 
     def __init__(self, cfg: MotionBEVConfig, model_path: str | Path | None = None) -> None:
         path = model_path or cfg.model.path or bundled_model_path(cfg.motion.mode)
@@ -74,20 +109,48 @@ class NetworkPredictor:
         self.name = self.model.arch.name
         self.device = self.model.device
         self._dev = torch.device(self.device)
+        self._staged = self.device == "cpu" and hasattr(self.model.module, "column_logits")
+        rho, phi, _ = self.model.arch.grid_size
+        self._cells = rho * phi
+        if self._staged:
+            warm_up_columns()
 
     def predict(self, proj: PolarProjection,
                 channels: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        dev = self._dev
-        feat = torch.from_numpy(proj.features).to(dev)
-        motion = torch.from_numpy(np.ascontiguousarray(channels)).to(dev)
-        index = torch.from_numpy(proj.index).to(dev)
-        batch = torch.zeros_like(index[:, 0])
+        return self.predict_encoded(proj, channels, self.encode(proj))
+
+    def encode(self, proj: PolarProjection) -> EncodedScan | None:
+        """The PointNet and its column max; None when the predictor is not staged."""
+        if not self._staged:
+            return None
+        columns, inverse = occupied_columns(proj.cell_key, self._cells)
         with torch.inference_mode():
-            logits = self.model.module(feat, motion, index, batch, 1).float()
-            margin = logits[:, 1] - logits[:, 0]
+            points = self.model.module.point_features(torch.from_numpy(proj.features)).numpy()
+        return EncodedScan(columns, inverse, column_max(points, inverse, len(columns)))
+
+    def predict_encoded(self, proj: PolarProjection, channels: np.ndarray,
+                        encoded: EncodedScan | None) -> tuple[np.ndarray, np.ndarray]:
+        with torch.inference_mode():
+            if encoded is None:
+                margin = self._forward_margin(proj, channels)
+            else:
+                motion = column_max(channels, encoded.inverse, len(encoded.columns))
+                head = self.model.module.column_logits(
+                    torch.from_numpy(encoded.pooled), torch.from_numpy(motion),
+                    torch.from_numpy(encoded.columns), 1).numpy()
+                margin = torch.from_numpy(point_margins(head, encoded.inverse, proj.index[:, 2]))
             prob = torch.sigmoid(margin)          # = softmax(logits)[:, 1]
             pred = (margin > 0).to(torch.uint8)   # = argmax, a tie going to static
         return pred.cpu().numpy(), prob.cpu().numpy()
+
+    def _forward_margin(self, proj: PolarProjection, channels: np.ndarray) -> torch.Tensor:
+        """moving - static logit per point from the model's whole forward, on its device."""
+        dev = self._dev
+        index = torch.from_numpy(proj.index).to(dev)
+        logits = self.model.module(torch.from_numpy(proj.features).to(dev),
+                                   torch.from_numpy(np.ascontiguousarray(channels)).to(dev),
+                                   index, torch.zeros_like(index[:, 0]), 1).float()
+        return logits[:, 1] - logits[:, 0]
 
 
 @dataclass
@@ -98,6 +161,7 @@ class _Pending:
     point_idx: np.ndarray      # the scan's in-grid points (indices into the scan)
     sel: np.ndarray            # the same points as indices into the finite points
     proj: PolarProjection      # of those points
+    encoded: Any = None        # StagedPredictor.encode of proj (None: not staged)
     timings_ms: dict[str, float] = field(default_factory=dict)
 
 
@@ -108,6 +172,7 @@ class Segmenter:
                  predictor: Predictor | None = None, motion_bev: bool = False) -> None:
         """``motion_bev``: also return each scan's BEV motion image (Result.motion_bev)."""
         self.predictor = predictor or NetworkPredictor(cfg, model_path)
+        self._staged = self.predictor if isinstance(self.predictor, StagedPredictor) else None
         self.motion_bev = motion_bev
         self.cfg = self.predictor.cfg
         self.grid = PolarGrid(self.cfg.grid)
@@ -181,6 +246,7 @@ class Segmenter:
         t1 = time.perf_counter()
         completed = self.window.push(xyz, scan.pose, token=pending)
         t2 = time.perf_counter()
+        self._encode(pending)
         pending.timings_ms["preprocess"] = (t1 - t0) * 1e3
         for out in completed:
             out.token.timings_ms["features"] = (t2 - t1) * 1e3
@@ -225,7 +291,16 @@ class Segmenter:
         channels = np.zeros((n, self.cfg.motion.channels), dtype=np.float32)
         sel, proj = self.grid.project_in_grid(scan.xyz)
         for _ in range(runs):
-            self._infer(_Pending(scan, sel, sel, proj), channels, channels.shape[1])
+            pending = _Pending(scan, sel, sel, proj)
+            self._encode(pending)
+            self._infer(pending, channels, channels.shape[1])
+
+    def _encode(self, pending: _Pending) -> None:
+        """The staged predictor's motion-free stage of a scan (``timings_ms['encode']``)."""
+        if self._staged is not None:
+            t0 = time.perf_counter()
+            pending.encoded = self._staged.encode(pending.proj)
+            pending.timings_ms["encode"] = (time.perf_counter() - t0) * 1e3
 
     def _flush_window(self) -> list[MotionOutput]:
         """Every scan still in the window, with the channels it has; the window starts afresh."""
@@ -247,7 +322,10 @@ class Segmenter:
         in_grid = channels if len(pending.sel) == len(channels) else rows_of(channels, pending.sel)
         t1 = t0
         if len(point_idx):
-            pred, prob = self.predictor.predict(proj, in_grid)
+            if self._staged is not None:
+                pred, prob = self._staged.predict_encoded(proj, in_grid, pending.encoded)
+            else:
+                pred, prob = self.predictor.predict(proj, in_grid)
             unscored = ~np.isfinite(prob)
             if unscored.any():  # never a 0/1 label without a probability
                 pred = np.where(unscored, LABEL_UNKNOWN, pred).astype(np.uint8)

@@ -367,7 +367,7 @@ class MotionBEVNode(Node):
         t0 = time.perf_counter()
         scan = result.scan
         clouds = result_clouds(result, rclpy_cloud, self.params.static_includes_out_of_range,
-                               which=tuple(self._pubs))
+                               which=self._wanted_outputs())
         for name, cloud in clouds.items():
             self._pubs[name].publish(cloud)
         if self._bev_pub is not None and result.motion_bev is not None:
@@ -376,6 +376,12 @@ class MotionBEVNode(Node):
         self.stats.record_output(timings, (time.monotonic() - received) * 1e3,
                                  (newest_stamp_ns - scan.stamp_ns) * 1e-9)
         self._published_stamp_ns = scan.stamp_ns
+
+    def _wanted_outputs(self) -> tuple[str, ...]:
+        """The output clouds to build: every enabled one, or with ``lazy_outputs`` those that
+        something subscribes to."""
+        return tuple(name for name, pub in self._pubs.items()
+                     if not self.params.lazy_outputs or pub.get_subscription_count() > 0)
 
     # --- lifecycle ----------------------------------------------------------------------------
 

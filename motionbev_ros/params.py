@@ -147,6 +147,9 @@ class NodeParams:
         True, "publish ~/labeled: every input point and field + label (uint8) + moving_prob + rgb")
     publish_moving: bool = _param(True, "publish ~/moving: the points labelled moving")
     publish_static: bool = _param(True, "publish ~/static: the points labelled static")
+    lazy_outputs: bool = _param(
+        True, "build and publish an output cloud only while something subscribes to it (each "
+        "cloud of a 120k-point scan costs milliseconds of the worker's time)", dynamic=True)
     publish_motion_bev: bool = _param(
         False, "publish ~/motion_bev (debug): sensor_msgs/Image 32FC1, rho x phi, max motion "
         "channel per BEV column")

@@ -7,6 +7,7 @@ import shutil
 
 import numpy as np
 import pytest
+import torch
 from typer.testing import CliRunner
 
 from motionbev_core.cli.main import app
@@ -40,6 +41,15 @@ def model(tmp_path_factory):
     loaded = load_model(path)
     assert loaded.provenance["source"].startswith("untrained")
     return path
+
+
+def test_upgrade_model_writes_the_same_weights(model, tmp_path):
+    out = invoke("upgrade-model", model, tmp_path / "up.pt")
+    assert "same weights" in out
+    old, new = load_model(model), load_model(tmp_path / "up.pt")
+    assert new.arch == old.arch and hasattr(new.module, "encode_points")
+    assert all(torch.equal(a, b) for a, b in zip(old.module.state_dict().values(),
+                                                 new.module.state_dict().values(), strict=True))
 
 
 def test_simulate_writes_a_labelled_sequence(sim):
@@ -135,6 +145,7 @@ def test_features_draws_a_picture(sim, tmp_path):
 @pytest.mark.parametrize("args", [
     ("kitti", "/nonexistent/seq", "--out", "/tmp/x"),
     ("import-checkpoint", "/nonexistent.pt", "/tmp/out.pt"),
+    ("upgrade-model", "/nonexistent.pt", "/tmp/out.pt"),
     ("kitti", "/tmp", "--out", "/tmp/x", "--preset", "hdl64", "--config", "/tmp/c.yaml"),
 ])
 def test_errors_are_one_line_exit_2(args):

@@ -196,14 +196,13 @@ def test_training_batch_backward_reaches_every_parameter():
 def test_chunked_eval_pooling_equals_whole_pooling():
     net = random_net()
     net.point_chunk = 37
-    feat, motion, index, _, _ = random_inputs(TINY, 500)
+    feat, _, index, _, _ = random_inputs(TINY, 500)
     key = index[:, 0] * TINY.grid_size[1] + index[:, 1]
     cols, inv = torch.unique(key, return_inverse=True)
     with torch.no_grad():
-        chunked, motion_max = net.pooled_point_features(feat, motion, inv, len(cols))
-        whole = column_max(net.pt_model_in(feat), inv, len(cols))
+        chunked = net.pooled_point_features(feat, inv, len(cols))
+        whole = column_max(net.point_features(feat), inv, len(cols))
     assert torch.allclose(chunked, whole, rtol=0, atol=1e-6)
-    assert torch.equal(motion_max, column_max(motion, inv, len(cols)))
 
 
 def test_occupied_columns_equals_unique():

@@ -6,12 +6,14 @@ import os
 import subprocess
 import sys
 
+import numpy as np
 import pytest
 import torch
 from helpers.models import TINY, random_inputs, random_net
 
 from motionbev_core.config import MotionBEVConfig
 from motionbev_core.errors import ModelConfigError
+from motionbev_core.grid import PolarGrid
 from motionbev_core.model.fold import fold_batchnorm
 from motionbev_core.model.modelfile import (
     check_compatible,
@@ -20,9 +22,11 @@ from motionbev_core.model.modelfile import (
     geometry_changes,
     import_checkpoint_to_model,
     load_model,
+    rescript_model,
     sha256_of,
     with_model_geometry,
 )
+from motionbev_core.segmenter import NetworkPredictor
 
 DELAYED = MotionBEVConfig().with_overrides(motion={"n_last": 2, "n_prev": 1})   # 3 channels
 PROVENANCE = {"training": "unit test", "seed": 0, "command": ["pytest"]}
@@ -184,3 +188,46 @@ def test_a_model_trained_without_intensity_runs_without_it():
     model_cfg = config_for_arch(TINY, DELAYED).with_overrides(grid={"intensity_feature": False})
     adopted = with_model_geometry(DELAYED, model_cfg)
     assert DELAYED.grid.intensity_feature and not adopted.grid.intensity_feature
+
+
+class _ForwardOnly(torch.nn.Module):
+    """A model file as versions before the encode / decode split wrote them: forward only."""
+
+    def __init__(self, net: torch.nn.Module) -> None:
+        super().__init__()
+        self.net = net
+
+    def forward(self, feat: torch.Tensor, motion: torch.Tensor, index: torch.Tensor,
+                batch: torch.Tensor, batch_size: int) -> torch.Tensor:
+        return self.net(feat, motion, index, batch, batch_size)
+
+
+def test_rescript_keeps_weights_config_and_provenance(exported, tmp_path):
+    _, path = exported
+    out = rescript_model(path, tmp_path / "again.pt")
+    old, new = load_model(path), load_model(out)
+    assert (new.arch, new.cfg) == (old.arch, old.cfg)
+    assert new.provenance == {**PROVENANCE, "rescripted_by": new.provenance["rescripted_by"]}
+    old_state, new_state = old.module.state_dict(), new.module.state_dict()
+    assert old_state.keys() == new_state.keys()
+    assert all(torch.equal(old_state[k], new_state[k]) for k in old_state)
+    inputs = random_inputs(TINY, 600)
+    with torch.no_grad():
+        assert torch.equal(new.module(*inputs), old.module(*inputs))
+
+
+def test_a_file_without_the_split_runs_its_whole_forward(exported, tmp_path):
+    """The predictor stages the PointNet when the file has encode_points, else it runs the
+    forward at the end; the labels are the same."""
+    net, path = exported
+    cfg = config_for_arch(TINY, DELAYED)
+    old_path = export_model(_ForwardOnly(fold_batchnorm(net)), TINY, cfg, tmp_path / "old.pt",
+                            PROVENANCE, fold_bn=False)
+    rng = np.random.default_rng(1)
+    xyz = np.column_stack([rng.uniform(-30, 30, (2000, 2)), rng.uniform(-3, 1, 2000)])
+    _, proj = PolarGrid(cfg.grid).project_in_grid(xyz.astype(np.float32))
+    channels = (rng.random((len(proj.index), 3)) > 0.7).astype(np.float32)
+    staged, whole = NetworkPredictor(cfg, path), NetworkPredictor(cfg, old_path)
+    assert staged.encode(proj) is not None and whole.encode(proj) is None
+    for a, b in zip(staged.predict(proj, channels), whole.predict(proj, channels), strict=True):
+        np.testing.assert_array_equal(a, b)

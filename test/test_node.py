@@ -417,3 +417,34 @@ def test_motion_bev_debug_image(models):
     finally:
         node.close()
         part.close()
+
+
+def test_lazy_outputs_build_only_the_clouds_someone_takes(models):
+    """With only ~/labeled subscribed, ~/moving and ~/static are not built; a subscriber that
+    joins later gets the clouds from then on; lazy_outputs false builds every enabled one."""
+    domain = free_domain_id()
+    seq = street_sequence(frames=8)
+    node = InProcessNode(domain, mode="no_delay", model_path=models["no_delay"], **LOSSLESS)
+    part = Participant(domain)
+    labeled, static = OUTPUTS[0], OUTPUTS[2]
+    from rclpy.parameter import Parameter
+
+    try:
+        part.subscribe(PointCloud2, labeled)
+        clouds = part.publisher(PointCloud2, "/points")
+        odom = part.publisher(Odometry, "/odom")
+        part.wait_connected([clouds, odom], [labeled], peer=node)
+        assert node.node._wanted_outputs() == ("labeled",)
+        publish_sequence(clouds, seq.clouds[:4], odom, seq.odometry[:4])
+        assert part.wait_for(lambda: len(part.messages(labeled)) == 4, 30)
+        part.subscribe(PointCloud2, static)
+        part.wait_connected([], [static], peer=node)
+        assert node.node._wanted_outputs() == ("labeled", "static")
+        publish_sequence(clouds, seq.clouds[4:], odom, seq.odometry[4:])
+        assert part.wait_for(lambda: len(part.messages(static)) == 4, 30)
+        assert [stamp_to_ns(m.header.stamp) for m in part.messages(static)] == seq.stamps[4:]
+        node.node.set_parameters([Parameter("lazy_outputs", value=False)])
+        assert node.node._wanted_outputs() == ("labeled", "moving", "static")
+    finally:
+        node.close()
+        part.close()

@@ -215,6 +215,21 @@ def export(out_model: Path,
                   f"{loaded.arch.grid_size}")
 
 
+@app.command("upgrade-model")
+def upgrade_model(model: Path, out_model: Path) -> None:
+    """Re-script a model file with this version's network code (same weights, config and
+    provenance), so that the node can run its PointNet while the motion window fills."""
+    with one_line_errors():
+        from motionbev_core.io.paths import check_writable
+        from motionbev_core.model.modelfile import load_model, rescript_model
+
+        check_writable(out_model.parent)
+        path = rescript_model(model, out_model)
+        loaded = load_model(path)
+    console.print(f"wrote {path}: {loaded.arch.name} ({loaded.cfg.motion.mode}), same weights "
+                  f"as {model}")
+
+
 @app.command("import-checkpoint")
 def import_checkpoint(authors_pt: Path, out_model: Path, preset: Preset = None,
                       config: ConfigOpt = None) -> None:

@@ -27,6 +27,7 @@ from motionbev_core.errors import ConfigError, ModelConfigError
 from motionbev_core.model.arch import ArchConfig
 from motionbev_core.model.checkpoint import REFERENCE_COMMIT, network_from_checkpoint
 from motionbev_core.model.fold import fold_batchnorm
+from motionbev_core.model.network import MotionBEVNet
 
 FORMAT = 1
 EXTRA_FILE = "motionbev.json"
@@ -196,6 +197,21 @@ def check_compatible(model_cfg: MotionBEVConfig, arch: ArchConfig, runtime: Moti
            for name, mine, theirs in pairs if not _same(mine, theirs)]
     if bad:
         raise ModelConfigError(f"{source} was trained for " + "; for ".join(bad))
+
+
+def rescript_model(path: str | Path, out_path: str | Path) -> Path:
+    """Re-script a model file with this version's network code: the same weights, config and
+    provenance (plus ``rescripted_by``), and the methods this version adds (``encode_points`` /
+    ``decode``, which let a pipeline run the PointNet before the motion channels are done)."""
+    loaded = load_model(path)
+    net = fold_batchnorm(MotionBEVNet(loaded.arch))   # the structure of an exported file
+    try:
+        net.load_state_dict(loaded.module.state_dict())
+    except RuntimeError as exc:
+        raise ModelConfigError(f"model file {path}: its weights do not fit architecture "
+                               f"{loaded.arch.name!r} ({_first_line(exc)})") from None
+    provenance = {**loaded.provenance, "rescripted_by": f"motionbev_core {__version__}"}
+    return export_model(net, loaded.arch, loaded.cfg, out_path, provenance, fold_bn=False)
 
 
 def sha256_of(path: Path) -> str:

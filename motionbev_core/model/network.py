@@ -159,7 +159,7 @@ class MotionBEVNet(nn.Module):
         super().__init__()
         self.grid_rho, self.grid_phi, self.grid_z = arch.grid_size
         self.motion_channels = arch.motion_channels
-        self.point_features = POINT_FEATURES
+        self.point_features_in = POINT_FEATURES
         self.point_dim = arch.pointnet_dims[-1]
         self.point_chunk = POINT_CHUNK
         self.pt_model_in = PointNet(POINT_FEATURES, arch.pointnet_dims)
@@ -167,34 +167,25 @@ class MotionBEVNet(nn.Module):
         self.fea_compression = nn.Sequential(nn.Linear(arch.pointnet_dims[-1], arch.compression),
                                              nn.ReLU())
 
-    def pooled_point_features(self, point_feat: Tensor, motion: Tensor, inverse: Tensor,
-                              n: int) -> tuple[Tensor, Tensor]:
-        """Column max of the PointNet output [n, D] and of the motion channels [n, C], in one
-        scatter per chunk (its cost is mostly per point, not per channel). In eval mode the
-        points run in chunks that are max-reduced in place (same values, a fraction of the memory
-        traffic); training runs them at once so that the BatchNorm statistics cover the whole
-        batch."""
-        bias = self.pt_model_in.out.bias  # type: ignore[union-attr]
-        assert isinstance(bias, Tensor)
-        d = self.point_dim
+    def pooled_point_features(self, point_feat: Tensor, inverse: Tensor, n: int) -> Tensor:
+        """Column max of :meth:`point_features` -> [n, D]. In eval mode the points run in
+        chunks that are max-reduced in place (same values, a fraction of the memory traffic);
+        training runs them at once so that the BatchNorm statistics cover the whole batch."""
         if self.training:
-            values = torch.cat([self.pt_model_in.forward_unbiased(point_feat), motion], dim=1)
-            pooled = column_max(values, inverse, n)
-        else:
-            pooled = point_feat.new_full((n, d + motion.size(1)), float("-inf"))
-            chunk = self.point_chunk
-            for start in range(0, point_feat.size(0), chunk):
-                part = self.pt_model_in.forward_unbiased(point_feat[start:start + chunk])
-                values = torch.cat([part, motion[start:start + chunk]], dim=1)
-                max_into(pooled, values, inverse[start:start + chunk])
-        return pooled[:, :d] + bias, pooled[:, d:]
+            return column_max(self.point_features(point_feat), inverse, n)
+        pooled = point_feat.new_full((n, self.point_dim), float("-inf"))
+        chunk = self.point_chunk
+        for start in range(0, point_feat.size(0), chunk):
+            max_into(pooled, self.point_features(point_feat[start:start + chunk]),
+                     inverse[start:start + chunk])
+        return pooled
 
     def forward(self, point_feat: Tensor, motion: Tensor, voxel_index: Tensor,
                 batch_index: Tensor, batch_size: int) -> Tensor:
         """point_feat float32 [M, 9], motion float32 [M, C], voxel_index int64 [M, 3]
         (i_rho, i_phi, i_z), batch_index int64 [M] -> logits float32 [M, 2] (static, moving)."""
-        if point_feat.size(1) != self.point_features or motion.size(1) != self.motion_channels:
-            raise ValueError(f"expected point_feat [M, {self.point_features}] and motion "
+        if point_feat.size(1) != self.point_features_in or motion.size(1) != self.motion_channels:
+            raise ValueError(f"expected point_feat [M, {self.point_features_in}] and motion "
                              f"[M, {self.motion_channels}]")
         h, w = self.grid_rho, self.grid_phi
         key = voxel_index[:, 0] * w + voxel_index[:, 1]
@@ -202,9 +193,29 @@ class MotionBEVNet(nn.Module):
             key = key + batch_index * (h * w)
         columns, inverse = occupied_columns(key, batch_size * h * w)
         n = columns.numel()
-        pooled, motion_max = self.pooled_point_features(point_feat, motion, inverse, n)
-        appearance = scatter_image(self.fea_compression(pooled), columns, batch_size, h, w)
+        pooled = self.pooled_point_features(point_feat, inverse, n)
+        logits = self.column_logits(pooled, column_max(motion, inverse, n), columns, batch_size)
+        return logits.view(n * self.grid_z, 2).index_select(0, inverse * self.grid_z
+                                                             + voxel_index[:, 2])
+
+    @torch.jit.export
+    def point_features(self, point_feat: Tensor) -> Tensor:
+        """The PointNet output [M, D] less its ``out`` bias: a per-channel constant commutes
+        with the column max (exactly: float rounding is monotonic), so :meth:`column_logits`
+        adds it to the few pooled columns."""
+        return self.pt_model_in.forward_unbiased(point_feat)
+
+    @torch.jit.export
+    def column_logits(self, pooled: Tensor, motion_max: Tensor, columns: Tensor,
+                      batch_size: int) -> Tensor:
+        """Head output [U, 2Z] (channel 2z + class) at the occupied ``columns`` [U] (flat
+        (b, rho, phi) indices) from the column max of :meth:`point_features` [U, D] and of the
+        motion channels [U, C]. With the per-point column max and gather done outside, this is
+        the network's dense part (a pipeline runs the PointNet when a scan arrives)."""
+        bias = self.pt_model_in.out.bias  # type: ignore[union-attr]
+        assert isinstance(bias, Tensor)
+        h, w = self.grid_rho, self.grid_phi
+        appearance = scatter_image(self.fea_compression(pooled + bias), columns, batch_size, h, w)
         motion_image = scatter_image(motion_max, columns, batch_size, h, w)
-        logits = self.BEV_model(appearance, motion_image, columns).view(n * self.grid_z, 2)
-        return logits.index_select(0, inverse * self.grid_z + voxel_index[:, 2])
+        return self.BEV_model(appearance, motion_image, columns)
 
