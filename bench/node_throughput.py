@@ -349,8 +349,9 @@ def main() -> None:
                                             for k in stages) + " |")
     for r in results:
         if r.missing:
+            more = f" and {len(r.missing) - 12} more" if len(r.missing) > 12 else ""
             print(f"{r.mode}: scans never labelled, by index in the stream: "
-                  f"{', '.join(map(str, r.missing))}")
+                  f"{', '.join(map(str, r.missing[:12]))}{more}")
     print("\nsummary: " + "; ".join(
         f"{r.mode} {r.labelled}/{r.expected} labelled, {r.dropped} dropped, latency p50 "
         f"{percentile(r.latency_ms, 50):.0f} ms" for r in results))

@@ -23,7 +23,7 @@ from motionbev_core.errors import ModelConfigError, PoseError
 from motionbev_core.evidence import EvidenceGate
 from motionbev_core.evidence import warm_up as warm_up_gate
 from motionbev_core.grid import PolarGrid, PolarProjection, clean_intensity
-from motionbev_core.model.columns import column_max, occupied_columns, point_margins
+from motionbev_core.model.columns import column_max, max_into, occupied_columns, point_margins
 from motionbev_core.model.columns import warm_up as warm_up_columns
 from motionbev_core.model.modelfile import (
     LoadedModel,
@@ -31,6 +31,7 @@ from motionbev_core.model.modelfile import (
     load_model,
     with_model_geometry,
 )
+from motionbev_core.model.network import POINT_CHUNK
 from motionbev_core.motion import MotionOutput, MotionWindow, is_time_jump
 from motionbev_core.motion_kernels import warm_up as warm_up_motion
 from motionbev_core.scan import LABEL_UNKNOWN, Result, Scan, rows_of
@@ -112,6 +113,7 @@ class NetworkPredictor:
         self._staged = self.device == "cpu" and hasattr(self.model.module, "column_logits")
         rho, phi, _ = self.model.arch.grid_size
         self._cells = rho * phi
+        self._point_dim = self.model.arch.pointnet_dims[-1]
         if self._staged:
             warm_up_columns()
 
@@ -124,9 +126,13 @@ class NetworkPredictor:
         if not self._staged:
             return None
         columns, inverse = occupied_columns(proj.cell_key, self._cells)
-        with torch.inference_mode():
-            points = self.model.module.point_features(torch.from_numpy(proj.features)).numpy()
-        return EncodedScan(columns, inverse, column_max(points, inverse, len(columns)))
+        features = torch.from_numpy(proj.features)
+        pooled = np.full((len(columns), self._point_dim), -np.inf, dtype=np.float32)
+        with torch.inference_mode():   # in chunks that stay in cache (and in malloc's pool)
+            for start in range(0, len(features), POINT_CHUNK):
+                part = self.model.module.point_features(features[start:start + POINT_CHUNK])
+                max_into(pooled, part.numpy(), inverse[start:start + POINT_CHUNK])
+        return EncodedScan(columns, inverse, pooled)
 
     def predict_encoded(self, proj: PolarProjection, channels: np.ndarray,
                         encoded: EncodedScan | None) -> tuple[np.ndarray, np.ndarray]:

@@ -47,7 +47,7 @@ def test_upgrade_model_writes_the_same_weights(model, tmp_path):
     out = invoke("upgrade-model", model, tmp_path / "up.pt")
     assert "same weights" in out
     old, new = load_model(model), load_model(tmp_path / "up.pt")
-    assert new.arch == old.arch and hasattr(new.module, "encode_points")
+    assert new.arch == old.arch and hasattr(new.module, "column_logits")
     assert all(torch.equal(a, b) for a, b in zip(old.module.state_dict().values(),
                                                  new.module.state_dict().values(), strict=True))
 

@@ -37,18 +37,23 @@ def occupied_columns(keys: np.ndarray, n_cells: int) -> tuple[np.ndarray, np.nda
     return columns, inverse
 
 
-@numba.njit(**JIT_OPTIONS)
 def column_max(values: np.ndarray, inverse: np.ndarray, n_columns: int) -> np.ndarray:
     """Element-wise max of the float32 rows ``values`` [M, C] over the points of each column
     (``inverse`` [M]) -> [n_columns, C]; -inf where a column has no point."""
     out = np.full((n_columns, values.shape[1]), -np.inf, dtype=np.float32)
+    max_into(out, values, inverse)
+    return out
+
+
+@numba.njit(**JIT_OPTIONS)
+def max_into(out: np.ndarray, values: np.ndarray, inverse: np.ndarray) -> None:
+    """out[inverse[i]] = max(out[inverse[i]], values[i]) element-wise, for every row i."""
     for i in range(values.shape[0]):
         row = out[inverse[i]]
         for c in range(values.shape[1]):
             v = values[i, c]
             if v > row[c]:
                 row[c] = v
-    return out
 
 
 @numba.njit(**JIT_OPTIONS)

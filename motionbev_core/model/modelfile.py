@@ -201,8 +201,9 @@ def check_compatible(model_cfg: MotionBEVConfig, arch: ArchConfig, runtime: Moti
 
 def rescript_model(path: str | Path, out_path: str | Path) -> Path:
     """Re-script a model file with this version's network code: the same weights, config and
-    provenance (plus ``rescripted_by``), and the methods this version adds (``encode_points`` /
-    ``decode``, which let a pipeline run the PointNet before the motion channels are done)."""
+    provenance (plus ``rescripted_by``), and the methods this version adds (``point_features`` /
+    ``column_logits``, which let a pipeline run the PointNet before the motion channels are
+    done)."""
     loaded = load_model(path)
     net = fold_batchnorm(MotionBEVNet(loaded.arch))   # the structure of an exported file
     try:
