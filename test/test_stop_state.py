@@ -30,3 +30,23 @@ def test_ctrl_c_inside_exec_source_still_exits_130(tmp_path):
                           capture_output=True, text=True, timeout=60)
     assert proc.returncode == 130, (proc.returncode, proc.stderr)  # was -2: killed by SIGINT
     assert proc.stderr == ""
+
+
+def test_an_error_caused_by_the_stop_counts_as_the_stop():
+    """numba wraps a KeyboardInterrupt raised in its callbacks in a SystemError: after a stop
+    signal that is the stop (exit 128 + signal), any other error stays an error."""
+    from motionbev_core.cli.signals import StopState
+
+    def wrapped() -> SystemError:
+        try:
+            raise KeyboardInterrupt
+        except KeyboardInterrupt as interrupt:
+            error = SystemError("returned a result with an exception set")
+            error.__cause__ = interrupt
+            return error
+
+    state = StopState()
+    assert not state.explains(KeyboardInterrupt()) and not state.explains(wrapped())
+    state.signum = 2
+    assert state.explains(KeyboardInterrupt()) and state.explains(wrapped())
+    assert not state.explains(ValueError("unrelated"))

@@ -313,8 +313,8 @@ def main() -> None:
     allocator.tune()
     try:
         app()
-    except (SystemExit, KeyboardInterrupt):
-        if stopped.exit_code is None:
+    except BaseException as exc:
+        if not stopped.explains(exc):
             raise
         stopped.exit()
 

@@ -28,6 +28,20 @@ class StopState:
         """The shell's convention: 128 + the signal number (130 for SIGINT, 143 for SIGTERM)."""
         return None if self.signum is None else 128 + self.signum
 
+    def explains(self, exc: BaseException) -> bool:
+        """Whether ``exc`` is this stop or follows from it: after a stop signal, a
+        KeyboardInterrupt or SystemExit, or an error caused by the KeyboardInterrupt (numba,
+        for one, turns a KeyboardInterrupt raised inside its own Python callbacks, e.g. while it
+        boxes an array, into a SystemError)."""
+        if self.signum is None:
+            return False
+        seen: BaseException | None = exc
+        while seen is not None:
+            if isinstance(seen, (KeyboardInterrupt, SystemExit)):
+                return True
+            seen = seen.__cause__ or seen.__context__
+        return False
+
     def _handle(self, signum: int, frame: FrameType | None) -> None:
         if self.signum is None:
             self.signum = signum
