@@ -2,7 +2,10 @@
 # (width 12, PointNet (32, 32), compression 16),
 # trained from scratch with the same data, schedule, seed and time budget as its twin
 # (rt-delayed-cap-rt.yaml / rt-delayed-cap-wide.yaml; the two ran side by side, one thread each).
-# Both were stopped by hand after 28 min (see the model card). Not a bundled model.
+# Both were stopped by hand after 28 min (see the model card). The wide one was resumed
+# (--resume) in session 6 (num_threads 2, stop_after_s 8400) and in session 7 with this file
+# (epochs 60, stop_after_s 20000; they were 30 / 2700), and stopped by hand after epoch 27.
+# Not a bundled model.
 # Run from the repo root:  motionbev train config/train/rt-delayed-cap-wide.yaml
 # Relative paths are relative to this file.
 data:
@@ -52,8 +55,8 @@ bn_recalibration_batches: 100
 augment: {rotate: true, flip_x: true, flip_y: true, translate_std_m: [0.2, 0.2, 0.1],
           blank_motion: 0.1, blank_sector: 0.4, blank_sector_deg: [30.0, 180.0]}
 loss: {ce_weight: 1.0, lovasz_weight: 1.0, class_weights: inverse_sqrt}
-epochs: 30
-stop_after_s: 2700
+epochs: 60
+stop_after_s: 20000
 batch_size: 2
 num_threads: 1
 seed: 11
