@@ -35,6 +35,7 @@ from motionbev_core.grid import PolarGrid, float32_bound
 from motionbev_core.motion_causal import CausalChannels
 from motionbev_core.motion_kernels import (
     gather_into,
+    network_keys,
     point_major_into,
     reference_keys,
     span_into,
@@ -120,60 +121,35 @@ class NetworkImage:
     def __init__(self, cfg: GridConfig) -> None:
         self.cfg = cfg
         self.shape = (cfg.rho_bins, cfg.phi_bins)
-        self._interval = PolarGrid(cfg).interval
-        self._limit_phi = cfg.phi_max - cfg.phi_min < 2 * math.pi - 1e-6
+        interval = PolarGrid(cfg).interval
+        # phi is tested only on a grid narrower than the full circle
+        limit_phi = cfg.phi_max - cfg.phi_min < 2 * math.pi - 1e-6
         names = ("rho_min", "rho_max", "z_min", "z_max", "phi_min", "phi_max")
-        self._bounds32 = {n: float32_bound(getattr(cfg, n), n.endswith("min")) for n in names}
+        self._bounds32 = np.array([float32_bound(getattr(cfg, n), n.endswith("min"))
+                                   if limit_phi or not n.startswith("phi")
+                                   else (-np.inf if n.endswith("min") else np.inf)
+                                   for n in names], dtype=np.float32)
         # float32 bin coordinates (in bins) are off by less than 4 * 2**-24 * extent, with
-        # extent bounding the magnitudes involved; flag points within 4x that of an edge
+        # extent bounding the magnitudes involved; points within 4x that of an edge are
+        # binned in float64: the coordinates are shifted up by edge_eps, and a fraction below
+        # 2 * edge_eps means within float32 error of a bin edge or a grid end
         mins = np.array([cfg.rho_min, cfg.phi_min])
-        extent = np.array([cfg.rho_bins, cfg.phi_bins]) + np.abs(mins) / self._interval[:2]
-        self._edge_eps = 16 * 2.0**-24 * float(extent.max())
-        self._offset32 = (mins - self._edge_eps * self._interval[:2]).astype(np.float32)
-        self._scale32 = (1.0 / self._interval[:2]).astype(np.float32)
+        extent = np.array([cfg.rho_bins, cfg.phi_bins]) + np.abs(mins) / interval[:2]
+        edge_eps = 16 * 2.0**-24 * float(extent.max())
+        self._fast32 = np.concatenate([mins - edge_eps * interval[:2], 1.0 / interval[:2],
+                                       [2 * edge_eps]]).astype(np.float32)
+        self._exact64 = np.array([cfg.rho_min, cfg.phi_min, cfg.phi_max, *interval[:2]])
 
     @property
     def num_cells(self) -> int:
         return self.shape[0] * self.shape[1]
 
     def cell_keys(self, xyz: np.ndarray) -> np.ndarray:
-        cfg, b = self.cfg, self._bounds32
         x, y, z = xyz
-        rho = x * x
-        rho += y * y
-        np.sqrt(rho, out=rho)
-        phi = np.arctan2(y, x)
-        valid = (rho >= b["rho_min"]) & (rho <= b["rho_max"]) & (z >= b["z_min"])
-        valid &= z <= b["z_max"]
-        if self._limit_phi:
-            valid &= (phi >= b["phi_min"]) & (phi <= b["phi_max"])
-        # bin coordinates shifted up by edge_eps: a fraction below 2 * edge_eps means within
-        # float32 error of a bin edge or a grid end; those points are re-binned in float64
-        u = rho - self._offset32[0]
-        u *= self._scale32[0]
-        v = phi - self._offset32[1]
-        v *= self._scale32[1]
-        i_rho, i_phi = np.floor(u), np.floor(v)
-        u -= i_rho
-        v -= i_phi
-        near = np.minimum(u, v, out=u) < 2 * self._edge_eps
-        near &= valid
-        i_rho *= cfg.phi_bins
-        i_rho += i_phi
-        i_rho[~valid] = self.num_cells
-        keys = i_rho.astype(np.intp)
-        exact = np.flatnonzero(near)
-        if exact.size:
-            keys[exact] = self._exact_keys(rho[exact], phi[exact])
+        keys = np.empty(len(x), dtype=np.intp)
+        network_keys(x, y, z, np.arctan2(y, x), self._bounds32, self._fast32, self._exact64,
+                     self.cfg.phi_bins, self.num_cells, keys)
         return keys
-
-    def _exact_keys(self, rho: np.ndarray, phi: np.ndarray) -> np.ndarray:
-        """PolarGrid's float64 binning (rho inside the bounds)."""
-        cfg = self.cfg
-        phi64 = np.clip(phi.astype(np.float64), cfg.phi_min, cfg.phi_max)
-        i_rho = np.floor((rho.astype(np.float64) - cfg.rho_min) / self._interval[0])
-        i_phi = np.floor((phi64 - cfg.phi_min) / self._interval[1])
-        return (i_rho * cfg.phi_bins + i_phi).astype(np.intp)
 
 
 @dataclass

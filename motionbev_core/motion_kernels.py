@@ -49,6 +49,48 @@ def reference_keys(x: np.ndarray, y: np.ndarray, z: np.ndarray, yaw: np.ndarray,
 
 
 @numba.njit(**JIT_OPTIONS)
+def network_keys(x: np.ndarray, y: np.ndarray, z: np.ndarray, phi: np.ndarray,
+                 bounds: np.ndarray, fast: np.ndarray, exact: np.ndarray, phi_bins: int,
+                 outside: int, out: np.ndarray) -> None:
+    """Keys of the network's polar grid (``NetworkImage.cell_keys``) into ``out``.
+
+    ``bounds`` float32: the closed rho_min, rho_max, z_min, z_max, phi_min, phi_max tests;
+    ``fast`` float32: rho offset, phi offset, rho scale, phi scale, edge tolerance (bins);
+    ``exact`` float64: rho_min, phi_min, phi_max, rho width, phi width. Bins come from float32
+    rho and phi in one vectorised pass; a point within the tolerance of a bin edge is marked
+    and binned in float64 afterwards (PolarGrid's steps). Points outside get ``outside``.
+    ``phi`` is numpy's float32 ``arctan2(y, x)``.
+    """
+    # constants in locals (loads from arrays that may alias ``out`` would stop vectorising)
+    r_lo, r_hi, z_lo, z_hi, p_lo, p_hi = (bounds[0], bounds[1], bounds[2], bounds[3],
+                                          bounds[4], bounds[5])
+    r_off, p_off, r_scale, p_scale, tol = fast[0], fast[1], fast[2], fast[3], fast[4]
+    cap = np.float32(2.0**30)
+    width, key_out = np.int32(phi_bins), np.int32(outside)
+    near = False
+    for i in range(len(x)):          # branch-free; int32 truncation (packed conversions)
+        rho = np.sqrt(x[i] * x[i] + y[i] * y[i])
+        valid = (r_lo <= rho) & (rho <= r_hi) & (z_lo <= z[i]) & (z[i] <= z_hi)
+        valid &= (p_lo <= phi[i]) & (phi[i] <= p_hi)
+        u = min(max((rho - r_off) * r_scale, -cap), cap)
+        v = min(max((phi[i] - p_off) * p_scale, -cap), cap)
+        i_u, i_v = np.int32(u), np.int32(v)
+        # a fraction below tol (negative coordinates included) is within float32 error of
+        # an edge: key -1 marks the point for the float64 pass
+        edge = valid & ((u - np.float32(i_u) < tol) | (v - np.float32(i_v) < tol))
+        near |= edge
+        out[i] = np.int32(-1) if edge else i_u * width + i_v if valid else key_out
+    if not near:
+        return
+    for i in range(len(x)):
+        if out[i] < 0:
+            rho = np.float64(np.sqrt(x[i] * x[i] + y[i] * y[i]))
+            p = min(max(np.float64(phi[i]), exact[1]), exact[2])
+            out[i] = (int(np.floor((rho - exact[0]) / exact[3])) * phi_bins
+                      + int(np.floor((p - exact[1]) / exact[4])))
+
+
+@numba.njit(**JIT_OPTIONS)
 def transform_points(t: np.ndarray, xyz: np.ndarray, out: np.ndarray) -> None:
     """out = t[:, :3] @ xyz + t[:, 3:] for float32 [3, 4] ``t`` and points [3, M], in float32."""
     for i in range(xyz.shape[1]):

@@ -125,8 +125,9 @@ def test_max_height_on_network_grid() -> None:
 
 # --- geometry -----------------------------------------------------------------------------
 
-def test_network_cells_are_polar_grid_columns() -> None:
-    grid = GridConfig()
+@pytest.mark.parametrize("grid", [GridConfig(), GridConfig(phi_min=-1.0, phi_max=1.2)],
+                         ids=["full-circle", "sector"])
+def test_network_cells_are_polar_grid_columns(grid: GridConfig) -> None:
     polar = PolarGrid(grid)
     rho = (grid.rho_min + np.arange(grid.rho_bins + 1) * polar.interval[0]).astype(np.float32)
     phi = (grid.phi_min + np.arange(grid.phi_bins + 1) * polar.interval[1]).astype(np.float32)
@@ -150,7 +151,9 @@ def test_network_cells_are_polar_grid_columns() -> None:
     pol = proj.features[:, 3:6].astype(np.float64)
     inside = (pol[:, 0] >= grid.rho_min) & (pol[:, 0] <= grid.rho_max)
     inside &= (pol[:, 2] >= grid.z_min) & (pol[:, 2] <= grid.z_max)
-    assert inside.sum() > 100_000 and (~inside).sum() > 5_000
+    if grid.phi_max - grid.phi_min < 2 * np.pi - 1e-6:
+        inside &= (pol[:, 1] >= grid.phi_min) & (pol[:, 1] <= grid.phi_max)
+    assert inside.sum() > 50_000 and (~inside).sum() > 5_000
     np.testing.assert_array_equal(keys[inside], proj.cell_key[inside])
     assert (keys[~inside] == grid.rho_bins * grid.phi_bins).all()
 
