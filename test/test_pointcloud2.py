@@ -134,6 +134,57 @@ def test_time_field_is_seconds_since_the_earliest_point(code, values, expected):
     np.testing.assert_allclose(cloud.time, expected, atol=1e-6)
 
 
+@pytest.mark.parametrize("time_code", ["f4", "f8", "u4", "i4"])
+@pytest.mark.parametrize("xyz_code", ["f4", "f8"])
+def test_compiled_decode_equals_the_numpy_path(xyz_code, time_code):
+    """Native-order clouds go through compiled loops, big-endian ones through numpy: the same
+    values give the same xyz, validity and time, special values included."""
+    size = np.dtype(xyz_code).itemsize
+    spec = [("x", xyz_code, 0, 1), ("y", xyz_code, size, 1), ("z", xyz_code, 2 * size, 1),
+            ("time", time_code, 3 * size, 1)]
+    point_step = 3 * size + 8
+    rng = np.random.default_rng(7)
+    n = 600
+    xyz = rng.uniform(-60, 60, (n, 3))
+    xyz[:20] = 0.0                                                     # "no return"
+    xyz[20:40, rng.integers(0, 3, 20)] = np.nan
+    xyz[40:50, 0], xyz[50:60, 1] = np.inf, -np.inf
+    xyz[60:70] = [0.0, 0.0, 1e-46]                      # (0, 0, 0) once in float32 (underflow)
+    xyz[70:80, 2] = 1e39 if xyz_code == "f8" else 1.0                  # beyond float32
+    xyz[80:90, :2] = 0.0
+    times = {"f4": rng.uniform(-0.1, 0.0, n), "f8": 1.7e18 + rng.uniform(0, 1e8, n),
+             "u4": rng.integers(0, 100_000_000, n), "i4": rng.integers(-50_000_000, 0, n)}
+    t = times[time_code]
+    if time_code[0] == "f":
+        t[:5] = [np.nan, np.inf, -np.inf, np.nan, np.nan]
+    decoded = []
+    for big in (False, True):
+        rec = np.zeros(n, dtype=layout(spec, point_step, big=big))
+        for k, axis in enumerate("xyz"):
+            rec[axis] = xyz[:, k]
+        rec["time"] = t
+        decoded.append(decode(make_cloud(spec, rec.reshape(1, -1), big=big)))
+    native, swapped = decoded
+    assert native.records.dtype["x"].isnative and not swapped.records.dtype["x"].isnative
+    np.testing.assert_array_equal(native.xyz, swapped.xyz)
+    np.testing.assert_array_equal(native.valid, swapped.valid)
+    with np.errstate(over="ignore"):
+        as32 = xyz.astype(np.float32)
+    expected = np.isfinite(as32).all(axis=1) & (as32 != 0).any(axis=1)
+    np.testing.assert_array_equal(native.valid, expected)
+    assert expected.sum() == n - (80 if xyz_code == "f8" else 70)
+    np.testing.assert_array_equal(native.time, swapped.time)
+    assert native.time.dtype == np.float64 and np.nanmin(native.time[5:]) == 0.0
+
+
+def test_time_field_without_a_finite_value_stays_as_is():
+    spec = [("x", "f4", 0, 1), ("y", "f4", 4, 1), ("z", "f4", 8, 1), ("t", "f4", 12, 1)]
+    rec = random_records(layout(spec, 16), 3)
+    rec["t"] = [np.nan, np.inf, np.nan]
+    np.testing.assert_array_equal(decode(make_cloud(spec, rec.reshape(1, -1))).time,
+                                  [np.nan, np.inf, np.nan])
+
+
 def test_data_as_bytes_and_list_are_accepted():
     dtype = layout(XYZI, 24)
     rec = random_records(dtype, 4)

@@ -20,6 +20,12 @@ from typing import Any, Protocol
 import numpy as np
 
 from motionbev_core.errors import CloudFormatError
+from motionbev_core.io.cloud_kernels import (
+    compiles,
+    float_offsets_into,
+    int_offsets_into,
+    xyz_valid_into,
+)
 from motionbev_core.scan import Scan, finite_rows
 from motionbev_core.stamps import split_stamp, stamp_to_ns
 
@@ -156,13 +162,13 @@ def decode(msg: Any) -> DecodedCloud:
             f"data has {len(buf)} bytes, expected row_step * height = {row_step} * {height}"
         )
     records = _record_view(buf, dtype, height, width, row_step)
-    xyz = xyz_of(records)
+    xyz, valid = _xyz_and_valid(records)
     return DecodedCloud(
         records=records,
         xyz=xyz,
         intensity=_intensity_of(records, fields),
         time=_time_of(records, fields),
-        valid=valid_xyz(xyz),
+        valid=valid,
         height=height,
         width=width,
     )
@@ -172,7 +178,8 @@ def to_scan(msg: Any, stamp_ns: int | None = None) -> Scan:
     """Decode ``msg`` into a :class:`Scan`; invalid points become NaN rows (a copy)."""
     cloud = decode(msg)
     xyz = cloud.xyz  # already a fresh array
-    xyz[~cloud.valid] = np.nan
+    if not cloud.valid.all():
+        xyz[~cloud.valid] = np.nan
     header = _attr(msg, "header")
     return Scan(
         xyz=xyz,
@@ -193,6 +200,18 @@ def xyz_of(records: np.ndarray) -> np.ndarray:
         for i, axis in enumerate("xyz"):
             xyz[:, i] = records[axis]
     return xyz
+
+
+def _xyz_and_valid(records: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`xyz_of` and its :func:`valid_xyz`, in one compiled pass where the fields allow."""
+    columns = [records[axis] for axis in "xyz"]
+    if not compiles(*columns):
+        xyz = xyz_of(records)
+        return xyz, valid_xyz(xyz)
+    xyz = np.empty((len(records), 3), dtype=np.float32)
+    valid = np.empty(len(records), dtype=bool)
+    xyz_valid_into(*columns, xyz, valid)
+    return xyz, valid
 
 
 def valid_xyz(xyz: np.ndarray) -> np.ndarray:
@@ -383,6 +402,13 @@ def _time_of(records: np.ndarray, fields: list[FieldSpec]) -> np.ndarray | None:
     spec, values = _scalar_field(records, fields, TIME_FIELDS)
     if spec is None or len(values) == 0:
         return None
+    if compiles(values):
+        out = np.empty(len(values), dtype=np.float64)
+        if spec.datatype < 7:
+            int_offsets_into(values, out)
+        else:
+            float_offsets_into(values, FLOAT_TIME_MAX_SECONDS_SPAN, out)
+        return out
     if spec.datatype < 7:
         ints = values.astype(np.int64)
         return (ints - ints.min()).astype(np.float64) * 1e-9
