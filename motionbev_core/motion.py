@@ -72,7 +72,7 @@ class ImageGeometry(Protocol):
     def num_cells(self) -> int: ...
 
     def cell_keys(self, xyz: np.ndarray) -> np.ndarray:
-        """int64 [M] keys of float32 points [3, M]; ``num_cells`` for points outside the image."""
+        """int32 [M] keys of float32 points [3, M]; ``num_cells`` for points outside the image."""
         ...
 
 
@@ -100,7 +100,7 @@ class ReferenceImage:
 
     def cell_keys(self, xyz: np.ndarray) -> np.ndarray:
         x, y, z = xyz
-        keys = np.empty(len(x), dtype=np.intp)
+        keys = np.empty(len(x), dtype=np.int32)
         reference_keys(x, y, z, np.arctan2(y, x), self._consts, self.shape[0], self.shape[1],
                        self._limit_yaw, keys)
         return keys
@@ -146,7 +146,7 @@ class NetworkImage:
 
     def cell_keys(self, xyz: np.ndarray) -> np.ndarray:
         x, y, z = xyz
-        keys = np.empty(len(x), dtype=np.intp)
+        keys = np.empty(len(x), dtype=np.int32)
         network_keys(x, y, z, np.arctan2(y, x), self._bounds32, self._fast32, self._exact64,
                      self.cfg.phi_bins, self.num_cells, keys)
         return keys
@@ -198,6 +198,8 @@ class MotionWindow:
         else:
             self.geometry = ReferenceImage(motion.image)
         geo = self.geometry
+        if geo.num_cells >= 2**31 - 1:
+            raise ConfigError(f"motion image of {geo.num_cells} cells: the keys are int32")
         n_range = geo.shape[geo.range_axis]
         rank = np.arange(n_range, 0, -1, dtype=np.int32) if geo.far_first else \
             np.arange(1, n_range + 1, dtype=np.int32)

@@ -21,31 +21,33 @@ JIT_OPTIONS: dict[str, Any] = {"nogil": True, "cache": True, "error_model": "num
 def reference_keys(x: np.ndarray, y: np.ndarray, z: np.ndarray, yaw: np.ndarray,
                    consts: np.ndarray, rows: int, cols: int, limit_yaw: bool,
                    out: np.ndarray) -> None:
-    """Keys of the authors' generator image (``ReferenceImage.cell_keys``) into ``out``.
+    """Keys of the authors' generator image (``ReferenceImage.cell_keys``) into int32 ``out``.
 
     ``consts`` float32: range_min, range_max, z_min, z_max, yaw_limit, range_max - range_min.
     ``yaw`` is numpy's float32 ``arctan2(y, x)`` (computed outside: numba's differs in ulps).
+    Branch-free, floors as int32 truncations corrected by one (packed conversions), the key
+    in float32 as the generator computes it: the loop vectorises.
     """
     r_min, r_max, z_min, z_max, limit, span = (consts[0], consts[1], consts[2], consts[3],
                                                consts[4], consts[5])
+    y_lo = -limit if limit_yaw else -np.float32(np.inf)
+    y_hi = limit if limit_yaw else np.float32(np.inf)
     one, half = np.float32(1.0), np.float32(0.5)
     f_cols, f_rows = np.float32(cols), np.float32(rows)
     last_col, last_row = np.float32(cols - 1), np.float32(rows - 1)
-    outside = rows * cols
+    cap = np.float32(2.0**30)
+    outside = np.int32(rows * cols)
     for i in range(len(x)):
-        rho = x[i] * x[i]
-        rho += y[i] * y[i]
-        rho += z[i] * z[i]
-        rho = np.sqrt(rho)
-        valid = r_min < rho < r_max and z_min < z[i] < z_max
-        if limit_yaw:
-            valid = valid and -limit < yaw[i] < limit
-        if not valid:
-            out[i] = outside
-            continue
-        col = min((one - (rho - r_min) / span) * f_cols, last_col)
-        row = min((yaw[i] / limit + one) * half * f_rows, last_row)
-        out[i] = int(np.floor(row) * f_cols + np.floor(col))
+        rho = np.sqrt((x[i] * x[i] + y[i] * y[i]) + z[i] * z[i])
+        valid = (r_min < rho) & (rho < r_max) & (z_min < z[i]) & (z[i] < z_max)
+        valid &= (y_lo < yaw[i]) & (yaw[i] < y_hi)
+        col = max(min((one - (rho - r_min) / span) * f_cols, last_col), -cap)
+        row = max(min((yaw[i] / limit + one) * half * f_rows, last_row), -cap)
+        i_col, i_row = np.int32(col), np.int32(row)
+        i_col = i_col - np.int32(1) if np.float32(i_col) > col else i_col
+        i_row = i_row - np.int32(1) if np.float32(i_row) > row else i_row
+        key = np.int32(np.float32(i_row) * f_cols + np.float32(i_col))
+        out[i] = key if valid else outside
 
 
 @numba.njit(**JIT_OPTIONS)
@@ -141,9 +143,11 @@ def spans_of(bounds: np.ndarray, out: np.ndarray) -> None:
 def warm_up() -> None:
     """Compile (or load from the cache) the kernels on a few points."""
     xyz = np.ones((3, 4), dtype=np.float32)
-    keys = np.empty(4, dtype=np.intp)
+    keys = np.empty(4, dtype=np.int32)
     consts = np.array([0, 60, -4, 2, np.pi, 60], dtype=np.float32)
     reference_keys(xyz[0], xyz[1], xyz[2], xyz[0], consts, 4, 4, False, keys)
+    network_keys(xyz[0], xyz[1], xyz[2], xyz[0], consts, consts[:5], consts.astype(np.float64),
+                 4, 16, keys)
     span_into(keys, xyz[2], np.zeros((17, 2), np.float32))
     spans_of(np.zeros((17, 2), np.float32), np.zeros(17, np.float32))
     transform_points(np.zeros((3, 4), np.float32), xyz, np.empty_like(xyz))
