@@ -61,10 +61,13 @@ def int_offsets_into(values: np.ndarray, out: np.ndarray) -> None:
 
 def warm_up() -> None:
     """Compile (or load from the cache) the loops for the common layouts: float32 x, y, z
-    in records of 16+ bytes, float32 or uint32 time."""
+    in records of 16+ bytes, float32 or uint32 time, in read-only message buffers (numba
+    compiles those apart) and in writable arrays."""
     rec = np.zeros(2, dtype=[("x", "<f4"), ("y", "<f4"), ("z", "<f4"), ("t", "<f4"),
                              ("ns", "<u4")])
-    xyz_valid_into(rec["x"], rec["y"], rec["z"], np.empty((2, 3), np.float32),
-                   np.empty(2, bool))
-    float_offsets_into(rec["t"], 1.0, np.empty(2))
-    int_offsets_into(rec["ns"], np.empty(2))
+    for writeable in (True, False):
+        rec.flags.writeable = writeable
+        xyz_valid_into(rec["x"], rec["y"], rec["z"], np.empty((2, 3), np.float32),
+                       np.empty(2, bool))
+        float_offsets_into(rec["t"], 1.0, np.empty(2))
+        int_offsets_into(rec["ns"], np.empty(2))
