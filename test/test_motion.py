@@ -362,3 +362,9 @@ def test_outputs_say_how_many_channels_were_computed(mode):
         assert filled == [0] + [1] * 11
     else:
         assert filled[0] == 0 and filled[-1] == 8 and filled == sorted(filled)
+
+
+def test_a_motion_image_beyond_int32_keys_is_refused() -> None:
+    grid = GridConfig(rho_bins=50_000, phi_bins=50_000)
+    with pytest.raises(ConfigError, match="int32"):
+        MotionWindow(MotionConfig(feature_grid="network"), grid)
