@@ -122,13 +122,11 @@ class NetworkImage:
         self.cfg = cfg
         self.shape = (cfg.rho_bins, cfg.phi_bins)
         interval = PolarGrid(cfg).interval
-        # phi is tested only on a grid narrower than the full circle
-        limit_phi = cfg.phi_max - cfg.phi_min < 2 * math.pi - 1e-6
         names = ("rho_min", "rho_max", "z_min", "z_max", "phi_min", "phi_max")
         self._bounds32 = np.array([float32_bound(getattr(cfg, n), n.endswith("min"))
-                                   if limit_phi or not n.startswith("phi")
-                                   else (-np.inf if n.endswith("min") else np.inf)
                                    for n in names], dtype=np.float32)
+        if cfg.phi_max - cfg.phi_min >= 2 * math.pi - 1e-6:   # the full circle: no phi test
+            self._bounds32[4:] = -np.inf, np.inf
         # float32 bin coordinates (in bins) are off by less than 4 * 2**-24 * extent, with
         # extent bounding the magnitudes involved; points within 4x that of an edge are
         # binned in float64: the coordinates are shifted up by edge_eps, and a fraction below

@@ -25,8 +25,8 @@ def reference_keys(x: np.ndarray, y: np.ndarray, z: np.ndarray, yaw: np.ndarray,
 
     ``consts`` float32: range_min, range_max, z_min, z_max, yaw_limit, range_max - range_min.
     ``yaw`` is numpy's float32 ``arctan2(y, x)`` (computed outside: numba's differs in ulps).
-    Branch-free, floors as int32 truncations corrected by one (packed conversions), the key
-    in float32 as the generator computes it: the loop vectorises.
+    Branch-free, floors as int32 truncations corrected by one, the key in float32 as the
+    generator computes it (so that the compiler can vectorise the loop).
     """
     r_min, r_max, z_min, z_max, limit, span = (consts[0], consts[1], consts[2], consts[3],
                                                consts[4], consts[5])
@@ -59,11 +59,11 @@ def network_keys(x: np.ndarray, y: np.ndarray, z: np.ndarray, phi: np.ndarray,
     ``bounds`` float32: the closed rho_min, rho_max, z_min, z_max, phi_min, phi_max tests;
     ``fast`` float32: rho offset, phi offset, rho scale, phi scale, edge tolerance (bins);
     ``exact`` float64: rho_min, phi_min, phi_max, rho width, phi width. Bins come from float32
-    rho and phi in one vectorised pass; a point within the tolerance of a bin edge is marked
+    rho and phi in one branch-free pass; a point within the tolerance of a bin edge is marked
     and binned in float64 afterwards (PolarGrid's steps). Points outside get ``outside``.
     ``phi`` is numpy's float32 ``arctan2(y, x)``.
     """
-    # constants in locals (loads from arrays that may alias ``out`` would stop vectorising)
+    # constants in locals (loads from arrays that may alias ``out`` can stop vectorisation)
     r_lo, r_hi, z_lo, z_hi, p_lo, p_hi = (bounds[0], bounds[1], bounds[2], bounds[3],
                                           bounds[4], bounds[5])
     r_off, p_off, r_scale, p_scale, tol = fast[0], fast[1], fast[2], fast[3], fast[4]

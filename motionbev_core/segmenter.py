@@ -23,7 +23,6 @@ from motionbev_core.errors import ModelConfigError, PoseError
 from motionbev_core.evidence import EvidenceGate
 from motionbev_core.evidence import warm_up as warm_up_gate
 from motionbev_core.grid import PolarGrid, PolarProjection, clean_intensity
-from motionbev_core.io.cloud_kernels import warm_up as warm_up_decode
 from motionbev_core.model.columns import column_max, max_into, occupied_columns, point_margins
 from motionbev_core.model.columns import warm_up as warm_up_columns
 from motionbev_core.model.modelfile import (
@@ -285,11 +284,10 @@ class Segmenter:
 
     def warmup(self, runs: int = 2) -> None:
         """Label a dummy scan so the first real scans are not slow (TorchScript optimises on
-        its first calls) and compile the compiled loops (motion window, gate, cloud decoder).
-        Leaves the window untouched."""
+        its first calls) and compile the motion window's and the gate's loops. Leaves the
+        window untouched."""
         warm_up_motion()
         warm_up_gate()
-        warm_up_decode()
         rng = np.random.default_rng(0)
         n = 2048
         rho = rng.uniform(self.cfg.grid.rho_min, self.cfg.grid.rho_max, n)

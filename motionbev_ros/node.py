@@ -39,6 +39,7 @@ from sensor_msgs.msg import Image, PointCloud2
 from motionbev_core import allocator
 from motionbev_core.config import grid_coverage
 from motionbev_core.errors import MotionBEVError
+from motionbev_core.io.cloud_kernels import warm_up as warm_up_decoder
 from motionbev_core.io.pointcloud2 import to_scan
 from motionbev_core.outputs import result_clouds
 from motionbev_core.scan import Result
@@ -135,6 +136,7 @@ class MotionBEVNode(Node):
         p = self.params
         self.segmenter = Segmenter(build_config(p), motion_bev=p.publish_motion_bev)
         self.segmenter.warmup()
+        warm_up_decoder()
         self.stats = NodeStats()
         self._log = ThrottledLog(self.get_logger(), active=self.context.ok)
         self._queue = LatestQueue(p.queue_depth)

@@ -136,8 +136,8 @@ def test_time_field_is_seconds_since_the_earliest_point(code, values, expected):
 
 @pytest.mark.parametrize("time_code", ["f4", "f8", "u4", "i4"])
 @pytest.mark.parametrize("xyz_code", ["f4", "f8"])
-def test_compiled_decode_equals_the_numpy_path(xyz_code, time_code):
-    """Native-order clouds go through compiled loops, big-endian ones through numpy: the same
+def test_decode_does_not_depend_on_byte_order(xyz_code, time_code):
+    """Native-order fields are read in place, big-endian ones through a native copy: the same
     values give the same xyz, validity and time, special values included."""
     size = np.dtype(xyz_code).itemsize
     spec = [("x", xyz_code, 0, 1), ("y", xyz_code, size, 1), ("z", xyz_code, 2 * size, 1),

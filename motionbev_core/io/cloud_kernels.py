@@ -1,8 +1,7 @@
 """Compiled per-point loops of the PointCloud2 decoder (numba): one pass per scan each.
 
-Each loop reads the record view's strided field columns in place and gives the same values as
-the numpy expressions in :mod:`motionbev_core.io.pointcloud2` that it replaces (which still
-serve the layouts numba does not take: non-native byte order, unaligned fields).
+Each loop reads the record view's strided field columns in place (:func:`loop_column` copies
+the few layouts numba does not take: non-native byte order, unaligned fields).
 """
 
 from __future__ import annotations
@@ -13,9 +12,12 @@ import numpy as np
 from motionbev_core.motion_kernels import JIT_OPTIONS
 
 
-def compiles(*columns: np.ndarray) -> bool:
-    """Whether the loops take these field columns: native byte order and aligned."""
-    return all(c.dtype.isnative and c.flags.aligned for c in columns)
+def loop_column(column: np.ndarray) -> np.ndarray:
+    """A field column as the loops take it: itself when in native byte order and aligned,
+    else a native-order copy (same values)."""
+    if column.dtype.isnative and column.flags.aligned:
+        return column
+    return column.astype(column.dtype.newbyteorder("="))
 
 
 @numba.njit(**JIT_OPTIONS)

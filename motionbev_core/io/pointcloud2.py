@@ -21,9 +21,9 @@ import numpy as np
 
 from motionbev_core.errors import CloudFormatError
 from motionbev_core.io.cloud_kernels import (
-    compiles,
     float_offsets_into,
     int_offsets_into,
+    loop_column,
     xyz_valid_into,
 )
 from motionbev_core.scan import Scan, finite_rows
@@ -203,14 +203,10 @@ def xyz_of(records: np.ndarray) -> np.ndarray:
 
 
 def _xyz_and_valid(records: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """:func:`xyz_of` and its :func:`valid_xyz`, in one compiled pass where the fields allow."""
-    columns = [records[axis] for axis in "xyz"]
-    if not compiles(*columns):
-        xyz = xyz_of(records)
-        return xyz, valid_xyz(xyz)
+    """:func:`xyz_of` and its :func:`valid_xyz`, in one compiled pass."""
     xyz = np.empty((len(records), 3), dtype=np.float32)
     valid = np.empty(len(records), dtype=bool)
-    xyz_valid_into(*columns, xyz, valid)
+    xyz_valid_into(*(loop_column(records[axis]) for axis in "xyz"), xyz, valid)
     return xyz, valid
 
 
@@ -402,24 +398,12 @@ def _time_of(records: np.ndarray, fields: list[FieldSpec]) -> np.ndarray | None:
     spec, values = _scalar_field(records, fields, TIME_FIELDS)
     if spec is None or len(values) == 0:
         return None
-    if compiles(values):
-        out = np.empty(len(values), dtype=np.float64)
-        if spec.datatype < 7:
-            int_offsets_into(values, out)
-        else:
-            float_offsets_into(values, FLOAT_TIME_MAX_SECONDS_SPAN, out)
-        return out
+    out = np.empty(len(values), dtype=np.float64)
     if spec.datatype < 7:
-        ints = values.astype(np.int64)
-        return (ints - ints.min()).astype(np.float64) * 1e-9
-    seconds = values.astype(np.float64)
-    finite = np.isfinite(seconds)
-    if not finite.any():
-        return seconds
-    seconds -= seconds[finite].min()
-    if seconds[finite].max() > FLOAT_TIME_MAX_SECONDS_SPAN:
-        seconds *= 1e-9
-    return seconds
+        int_offsets_into(loop_column(values), out)
+    else:
+        float_offsets_into(loop_column(values), FLOAT_TIME_MAX_SECONDS_SPAN, out)
+    return out
 
 
 def _datatype_of(dtype: np.dtype, name: str) -> int:

@@ -49,6 +49,7 @@ from motionbev_core.io.bag_writer import (
     copy_connections,
     uncopyable_warning,
 )
+from motionbev_core.io.cloud_kernels import warm_up as warm_up_decoder
 from motionbev_core.io.pointcloud2 import rosbags_factory, to_scan
 from motionbev_core.outputs import MOS_ODOM_TOPIC, MOS_TOPICS, result_clouds
 from motionbev_core.poses.interpolate import PoseInterpolator
@@ -302,6 +303,7 @@ class BagSegmentJob:
             summary.pose_source = poses.name
             segmenter = Segmenter(self.cfg, self.model_path)
             segmenter.warmup()   # compile before any output exists (a Ctrl-C then leaves none)
+            warm_up_decoder()
             summary.model = segmenter.model_name
             with BagWriter(self.output, self.storage, self.overwrite,
                            custom_data=self._custom_data(summary)) as writer:
