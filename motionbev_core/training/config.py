@@ -134,7 +134,8 @@ class TrainConfig(_Strict):
     # validated and checkpointed, and the best weights are exported as usual.
     stop_after_s: float | None = Field(None, gt=0)
     # Start from the weights of this checkpoint (a last.pt / best.pt of the same architecture
-    # and runtime) instead of a random initialisation; the optimiser and schedule start afresh.
+    # and runtime) or model file (the same architecture, or fewer motion channels: see
+    # training.unfold) instead of a random initialisation; the optimiser and schedule start afresh.
     init_from: Path | None = None
     output_dir: Path = Path("out/train")
     export_name: str = "model.pt"

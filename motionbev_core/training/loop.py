@@ -35,7 +35,7 @@ from motionbev_core.config import MotionBEVConfig
 from motionbev_core.errors import ConfigError, TrainingError
 from motionbev_core.evaluate import MosConfusion
 from motionbev_core.model.arch import ArchConfig
-from motionbev_core.model.modelfile import export_model
+from motionbev_core.model.modelfile import export_model, load_model
 from motionbev_core.model.network import MotionBEVNet
 from motionbev_core.scan import LABEL_UNKNOWN
 from motionbev_core.training.averaging import WeightAverage
@@ -52,8 +52,12 @@ from motionbev_core.training.distributed import DistContext, init_distributed
 from motionbev_core.training.logbook import Logbook, MetricsRow
 from motionbev_core.training.losses import LossParts, MosLoss
 from motionbev_core.training.targets import inverse_sqrt_weights
+from motionbev_core.training.unfold import check_compatible, is_checkpoint, load_model_file_weights
 
 log = logging.getLogger("motionbev.train")
+
+# training batches whose statistics unfold the BatchNorms of an ``init_from`` model file
+INIT_BATCHES = 50
 
 
 @dataclass
@@ -202,9 +206,7 @@ class _Run:
                 state = ckpt["state"]
                 self._say(f"resuming after epoch {state.epoch} (iteration {state.iteration})")
             elif cfg.init_from is not None:
-                net.load_state_dict(load_checkpoint(cfg.init_from,
-                                                    {"arch": self.compat["arch"]})["model"])
-                self._say(f"starting from the weights of {cfg.init_from}")
+                self._init_weights(net, [f for s in train_sets for f in s.frames])
             average = None
             if cfg.weight_averaging_from_epoch is not None:
                 average = WeightAverage(net, cfg.weight_averaging_from_epoch,
@@ -286,8 +288,9 @@ class _Run:
             # what this epoch validates and may keep as best: the average once it has weights
             scored = average.module if average is not None and average.count else net
             if cfg.bn_recalibration_batches:
-                recalibrate_batchnorm(scored, self._recalibration_batches(dataset, epoch),
-                                      ctx.device)
+                recalibrate_batchnorm(
+                    scored, self._sample_batches(dataset, cfg.bn_recalibration_batches, epoch, 1),
+                    ctx.device)
             val_iou = validate(scored, val_loader, ctx.device, ctx) if val_frames else None
             state.epoch = epoch + 1
             state.elapsed_s += time.perf_counter() - start
@@ -297,14 +300,32 @@ class _Run:
                 self._say(f"stopping after {state.elapsed_s:.0f} s (stop_after_s)")
                 break
 
-    def _recalibration_batches(self, dataset: MosDataset, epoch: int) -> DataLoader:
-        """``bn_recalibration_batches`` batches of training scans (augmented as in training),
-        a different seeded draw each epoch; every rank draws the same (their statistics are
-        not synchronised, so each computes the whole average)."""
+    def _init_weights(self, net: MotionBEVNet, train_frames: list) -> None:
+        """``init_from``: a training checkpoint of the same architecture and runtime, or a model
+        file (``training.unfold``: BatchNorms unfolded on training batches, fewer motion
+        channels allowed)."""
         cfg = self.cfg
-        n = min(len(dataset), cfg.bn_recalibration_batches * cfg.batch_size)
-        picks = np.random.default_rng([cfg.seed, epoch, 1]).choice(len(dataset), n,
-                                                                     replace=False)
+        assert cfg.init_from is not None
+        if is_checkpoint(cfg.init_from):
+            net.load_state_dict(load_checkpoint(cfg.init_from,
+                                                {"arch": self.compat["arch"]})["model"])
+        else:
+            loaded = load_model(cfg.init_from)
+            check_compatible(loaded, self.arch, self.runtime)
+            dataset = MosDataset(train_frames, self.runtime, cfg.augment, cfg.seed)
+            count = load_model_file_weights(net, loaded,
+                                            self._sample_batches(dataset, INIT_BATCHES, 0, 2),
+                                            self.ctx.device)
+            self._say(f"{count} BatchNorms of the model file unfolded")
+        self._say(f"starting from the weights of {cfg.init_from}")
+
+    def _sample_batches(self, dataset: MosDataset, batches: int, *draw: int) -> DataLoader:
+        """``batches`` batches of training scans (augmented as in training), drawn with the
+        seed ``(seed, *draw)``; every rank draws the same (BatchNorm statistics are not
+        synchronised, so each computes the whole average)."""
+        cfg = self.cfg
+        n = min(len(dataset), batches * cfg.batch_size)
+        picks = np.random.default_rng([cfg.seed, *draw]).choice(len(dataset), n, replace=False)
         return _loader(Subset(dataset, picks.tolist()), cfg)
 
     def _out_of_time(self, state: TrainState, start: float) -> bool:
