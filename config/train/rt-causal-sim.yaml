@@ -1,4 +1,5 @@
-# motionbev-rt, causal mode: the bundled default for mode=causal (motionbev-rt-causal.pt).
+# motionbev-rt, causal mode, stage a (round 2; bundled until session 9, now replaced by stage b2,
+# rt-causal-sim-b2.yaml).
 # Trained on simulator version 2 data from every sensor, on the hdl64 (paper) grid bounds, which
 # the model file carries. Make the data first, from the repo root:
 #   python -m motionbev_core.training.simdata config/train/sim-v2-data.yaml out/sim2

@@ -28,6 +28,12 @@ splits:
     frames: 40
     families: {stop_and_go: 0.75, cruise: 0.25}
     sensors: {hdl64: 0.45, vlp16: 0.15, vlp32: 0.2, os1-128: 0.2}
+  train4:            # round 2, session 9: more scenes (new seeds) of today's generator
+    seed: 1300
+    sequences: 60
+    frames: 40
+    families: {cruise: 0.35, stop_and_go: 0.35, highway: 0.3}
+    sensors: {hdl64: 0.4, vlp16: 0.1, vlp32: 0.2, os1-128: 0.2, livox-avia: 0.1}
   val:
     seed: 2000
     sequences: 3
