@@ -145,18 +145,22 @@ def main() -> None:
     parser.add_argument("--archs", nargs="+", default=["motionbev", "motionbev-lite"])
     parser.add_argument("--authors", action="store_true",
                         help="also time the authors' forward stand-in (reference arch)")
+    parser.add_argument("--precision", choices=["float32", "bfloat16"], default="float32",
+                        help="model.precision of the Segmenter (the stand-in runs float32)")
     args = parser.parse_args()
     tuned = allocator.tune()
     torch.set_num_threads(args.threads)
     frames = list(simulate_sequence(args.frames, "hdl64", seed=7, scenario="cruise"))
     points = np.median([len(f.points) for f in frames])
     print(f"{len(frames)} simulated HDL-64 frames, median {points:.0f} points, "
-          f"{args.threads} threads, malloc tuning {'on' if tuned else 'off'}\n")
+          f"{args.threads} threads, malloc tuning {'on' if tuned else 'off'}, "
+          f"precision {args.precision}\n")
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
         for arch_name in args.archs:
             path, source = model_file(arch_name, Path(tmp))
-            cfg = load_preset("hdl64").with_overrides(model={"num_threads": args.threads})
+            cfg = load_preset("hdl64").with_overrides(model={"num_threads": args.threads,
+                                                             "precision": args.precision})
             seg = Segmenter(cfg, path)
             seg.warmup()
             for f in frames[:args.warmup]:   # untimed: first-touch memory of the real scans

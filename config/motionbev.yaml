@@ -28,10 +28,11 @@
     # --- model and config (read-only; mapped onto motionbev_core.config) ---
     sensor_preset: hdl64            # hdl64 | livox-avia | os1-128 | vlp16 | vlp32
     config_file: ""                 # core config YAML replacing the preset as the base config
-    mode: delayed                   # delayed (labels 0.7 s late) | no_delay        (motion.mode)
+    mode: delayed                   # delayed (labels 0.7 s late) | no_delay | causal (motion.mode)
     max_gap_s: 1.0                  # larger stamp gaps / going back restart the window
     model_path: ""                  # TorchScript model file; "" = bundled default for the mode
     device: cpu                     # cpu | cuda | auto                              (model.device)
+    precision: float32              # float32 | bfloat16 (autocast; for CPUs with native bf16) (model.precision)
     evidence_gate: true             # moving clusters need motion residual (gate.enabled)
     gate_min_share: 0.35            # of their cells near a residual         (gate.min_share)
     num_threads: 1                  # torch threads; 1 with pipeline on 2 cores, else the free cores (model.num_threads)

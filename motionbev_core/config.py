@@ -23,6 +23,10 @@ DEFAULT_PRESET = "hdl64"
 MotionMode = Literal["delayed", "no_delay", "causal"]
 FeatureGrid = Literal["reference", "network"]
 Device = Literal["cpu", "cuda", "auto"]
+# bfloat16: the network runs under torch.autocast (measured faster for the reference
+# architecture on a CPU with native bf16, AVX512-BF16; labels may differ near the decision
+# boundary)
+Precision = Literal["float32", "bfloat16"]
 
 
 def _require(ok: bool, field: str, what: str) -> None:
@@ -143,6 +147,7 @@ class ModelConfig(_Strict):
     path: str | None = None
     device: Device = "cpu"
     num_threads: int = 2
+    precision: Precision = "float32"
 
     @model_validator(mode="after")
     def _check(self) -> ModelConfig:

@@ -111,6 +111,7 @@ class NetworkPredictor:
         self.device = self.model.device
         self._dev = torch.device(self.device)
         self._staged = self.device == "cpu" and hasattr(self.model.module, "column_logits")
+        self._bf16 = cfg.model.precision == "bfloat16"
         rho, phi, _ = self.model.arch.grid_size
         self._cells = rho * phi
         self._point_dim = self.model.arch.pointnet_dims[-1]
@@ -128,26 +129,32 @@ class NetworkPredictor:
         columns, inverse = occupied_columns(proj.cell_key, self._cells)
         features = torch.from_numpy(proj.features)
         pooled = np.full((len(columns), self._point_dim), -np.inf, dtype=np.float32)
-        with torch.inference_mode():   # in chunks that stay in cache (and in malloc's pool)
-            for start in range(0, len(features), POINT_CHUNK):
+        with torch.inference_mode(), self._precision():   # in chunks that stay in cache
+            for start in range(0, len(features), POINT_CHUNK):   # (and in malloc's pool)
                 part = self.model.module.point_features(features[start:start + POINT_CHUNK])
-                max_into(pooled, part.numpy(), inverse[start:start + POINT_CHUNK])
+                max_into(pooled, part.float().numpy(), inverse[start:start + POINT_CHUNK])
         return EncodedScan(columns, inverse, pooled)
 
     def predict_encoded(self, proj: PolarProjection, channels: np.ndarray,
                         encoded: EncodedScan | None) -> tuple[np.ndarray, np.ndarray]:
         with torch.inference_mode():
-            if encoded is None:
-                margin = self._forward_margin(proj, channels)
-            else:
-                motion = column_max(channels, encoded.inverse, len(encoded.columns))
-                head = self.model.module.column_logits(
-                    torch.from_numpy(encoded.pooled), torch.from_numpy(motion),
-                    torch.from_numpy(encoded.columns), 1).numpy()
-                margin = torch.from_numpy(point_margins(head, encoded.inverse, proj.index[:, 2]))
+            with self._precision():
+                if encoded is None:
+                    margin = self._forward_margin(proj, channels)
+                else:
+                    motion = column_max(channels, encoded.inverse, len(encoded.columns))
+                    head = self.model.module.column_logits(
+                        torch.from_numpy(encoded.pooled), torch.from_numpy(motion),
+                        torch.from_numpy(encoded.columns), 1).float().numpy()
+                    margin = torch.from_numpy(
+                        point_margins(head, encoded.inverse, proj.index[:, 2]))
             prob = torch.sigmoid(margin)          # = softmax(logits)[:, 1]
             pred = (margin > 0).to(torch.uint8)   # = argmax, a tie going to static
         return pred.cpu().numpy(), prob.cpu().numpy()
+
+    def _precision(self) -> torch.autocast:
+        """``model.precision``: bfloat16 runs the network under autocast, float32 as it is."""
+        return torch.autocast(self._dev.type, dtype=torch.bfloat16, enabled=self._bf16)
 
     def _forward_margin(self, proj: PolarProjection, channels: np.ndarray) -> torch.Tensor:
         """moving - static logit per point from the model's whole forward, on its device."""

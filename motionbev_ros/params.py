@@ -114,6 +114,10 @@ class NodeParams:
     model_path: str = _schema_param(
         "model.path", "TorchScript model file; empty: the bundled default for the mode")
     device: str = _schema_param("model.device", "torch device")
+    precision: str = _schema_param(
+        "model.precision", "float32, or bfloat16: the network under torch autocast (for the "
+        "reference architecture on CPUs with native bf16; the bundled rt models ran slower in "
+        "it; labels may differ near the decision boundary)")
     num_threads: int = _param(
         1, "torch CPU threads of the network (and, at 2 or more, the motion features' two "
         "threads): with pipeline each of the two worker threads keeps a core busy, so 1 on a "

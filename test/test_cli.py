@@ -160,11 +160,17 @@ def test_a_config_files_values_are_not_overwritten_by_option_defaults(sim, tmp_p
     cfg = tmp_path / "cfg.yaml"
     cfg.write_text("preset: vlp16\nmotion:\n  mode: no_delay\n  feature_grid: network\n")
     png = tmp_path / "motion.png"
-    assert "motion features (no_delay, network grid)" in invoke(
+
+    def flat(*args) -> str:    # a wide console: rich crops the line at the console's width
+        result = runner.invoke(app, [str(a) for a in args], env={"COLUMNS": "400"})
+        assert result.exit_code == 0, result.output
+        return " ".join(result.output.split())
+
+    assert "motion features (no_delay, network grid)" in flat(
         "features", sim, "--config", cfg, "--png", png)
-    assert "motion features (delayed, network grid)" in invoke(
+    assert "motion features (delayed, network grid)" in flat(
         "features", sim, "--config", cfg, "--mode", "delayed", "--png", png)
-    assert "motion features (delayed, reference grid)" in invoke(
+    assert "motion features (delayed, reference grid)" in flat(
         "features", sim, "--png", png)
 
 

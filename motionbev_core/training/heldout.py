@@ -106,18 +106,21 @@ class Tally:
         return out
 
 
-def runtime_for(mode: str, gate: dict[str, Any] | None = None) -> MotionBEVConfig:
+def runtime_for(mode: str, gate: dict[str, Any] | None = None,
+                precision: str = "float32") -> MotionBEVConfig:
     """The runtime config of the bundled models: the hdl64 preset (the models' own grid), with
-    ``gate`` fields overridden."""
-    return load_preset("hdl64").with_overrides(motion={"mode": mode}, gate=gate or {})
+    ``gate`` fields overridden and the network at ``precision`` (``model.precision``)."""
+    return load_preset("hdl64").with_overrides(motion={"mode": mode}, gate=gate or {},
+                                               model={"precision": precision})
 
 
 def evaluate_sequence(seq_dir: Path, tags: list[str], models: dict[str, Path],
-                      tallies: dict[str, Tally], gate: dict[str, Any] | None = None) -> None:
+                      tallies: dict[str, Tally], gate: dict[str, Any] | None = None,
+                      precision: str = "float32") -> None:
     """Score every model (and the baseline of delayed / no-delay) on one sequence."""
     seq = KittiSequence(seq_dir)
     for mode, path in models.items():
-        cfg = runtime_for(mode, gate)
+        cfg = runtime_for(mode, gate, precision)
         base = BaselinePredictor(cfg) if mode in ("delayed", "no_delay") else None
         tee = _Tee(NetworkPredictor(cfg, path), base)
         seg = Segmenter(cfg, predictor=tee)
@@ -145,6 +148,8 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--manifest", type=Path, help="default: SPLIT/manifest.json")
     parser.add_argument("--gate", action="append", default=[], metavar="FIELD=VALUE",
                         help="override a motion-evidence gate field (repeat), e.g. dilate=0")
+    parser.add_argument("--precision", choices=["float32", "bfloat16"], default="float32",
+                        help="model.precision of the networks")
     args = parser.parse_args(argv)
     bad = [a for a in args.model + args.gate if "=" not in a]
     if bad:
@@ -158,7 +163,8 @@ def main(argv: list[str] | None = None) -> None:
     for e in manifest:
         tags = ["all", f"sensor {e['sensor']}", f"family {e['family']}"]
         evaluate_sequence(args.split / "sequences" / e["name"], tags,
-                          {k: Path(v) for k, v in models.items()}, tallies, gate)
+                          {k: Path(v) for k, v in models.items()}, tallies, gate,
+                          args.precision)
         print(f"{e['name']} {e['family']} {e['sensor']}: " + ", ".join(
             f"{k} {100 * (tallies[k].iou('all') or 0):.1f}" for k in sorted(tallies)), flush=True)
         if args.out is not None:   # after every sequence, so a cut-short run leaves its numbers
