@@ -137,17 +137,15 @@ class NetworkPredictor:
 
     def predict_encoded(self, proj: PolarProjection, channels: np.ndarray,
                         encoded: EncodedScan | None) -> tuple[np.ndarray, np.ndarray]:
-        with torch.inference_mode():
-            with self._precision():
-                if encoded is None:
-                    margin = self._forward_margin(proj, channels)
-                else:
-                    motion = column_max(channels, encoded.inverse, len(encoded.columns))
-                    head = self.model.module.column_logits(
-                        torch.from_numpy(encoded.pooled), torch.from_numpy(motion),
-                        torch.from_numpy(encoded.columns), 1).float().numpy()
-                    margin = torch.from_numpy(
-                        point_margins(head, encoded.inverse, proj.index[:, 2]))
+        with torch.inference_mode(), self._precision():
+            if encoded is None:
+                margin = self._forward_margin(proj, channels)
+            else:
+                motion = column_max(channels, encoded.inverse, len(encoded.columns))
+                head = self.model.module.column_logits(
+                    torch.from_numpy(encoded.pooled), torch.from_numpy(motion),
+                    torch.from_numpy(encoded.columns), 1).float().numpy()
+                margin = torch.from_numpy(point_margins(head, encoded.inverse, proj.index[:, 2]))
             prob = torch.sigmoid(margin)          # = softmax(logits)[:, 1]
             pred = (margin > 0).to(torch.uint8)   # = argmax, a tie going to static
         return pred.cpu().numpy(), prob.cpu().numpy()

@@ -9,7 +9,7 @@ import torch
 import yaml
 from helpers.scenes import street
 from test_baseline import write_street_sequence
-from test_train import TINY_ARCH, tiny_config
+from test_train import TINY_ARCH, _read_metrics, tiny_config
 
 from motionbev_core.errors import ConfigError
 from motionbev_core.model.blocks import DropBlock2D
@@ -29,7 +29,7 @@ def _run(tmp_path: Path, name: str, cfg: dict):
     path = tmp_path / f"{name}.yaml"
     cfg["output_dir"] = str(tmp_path / name)
     path.write_text(yaml.safe_dump(cfg))
-    return load_train_config(path), train(path, progress=False)
+    return train(path, progress=False)
 
 
 @pytest.fixture(scope="module")
@@ -38,7 +38,7 @@ def no_delay_file(street_seq, tmp_path_factory):
     tmp = tmp_path_factory.mktemp("nd")
     cfg = tiny_config([street_seq], [street_seq], epochs=2,
                       runtime={"preset": "hdl64", "motion": {"mode": "no_delay"}})
-    return _run(tmp, "nd", cfg)[1].model_path
+    return _run(tmp, "nd", cfg).model_path
 
 
 def _batches(cfg, seq: Path, n: int = 3):
@@ -116,18 +116,14 @@ def test_training_from_a_model_file_starts_where_the_file_is(street_seq, no_dela
                                                             tmp_path):
     """One step of a causal run from the no-delay file has a lower loss than one from scratch."""
     extra = {"runtime": {"preset": "hdl64", "motion": {"mode": "causal"}}, "stop_after_s": 1e-6}
-    _, second = _run(tmp_path, "from-file",
-                     tiny_config([street_seq], [street_seq], init_from=str(no_delay_file),
-                                 **extra))
-    _, fresh = _run(tmp_path, "fresh", tiny_config([street_seq], [street_seq], **extra))
+    second = _run(tmp_path, "from-file",
+                  tiny_config([street_seq], [street_seq], init_from=str(no_delay_file), **extra))
+    fresh = _run(tmp_path, "fresh", tiny_config([street_seq], [street_seq], **extra))
     assert second.iterations == 1
     assert second.best_val_iou is not None and fresh.best_val_iou is not None
 
     def first_loss(summary) -> float:
-        rows = summary.metrics_csv.read_text().splitlines()
-        header = rows[0].split(",")
-        train_rows = [r.split(",") for r in rows[1:] if r.split(",")[header.index("kind")]
-                      == "train"]
-        return float(train_rows[0][header.index("loss")])
+        return next(float(r["loss"]) for r in _read_metrics(summary.metrics_csv)
+                    if r["kind"] == "train")
 
     assert first_loss(second) < first_loss(fresh)

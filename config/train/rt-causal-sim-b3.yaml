@@ -1,10 +1,5 @@
-# Causal mode, stage b3 (round 2, session 9): stage b2's best weights trained on at a lower
-# rate. Stage b2 (below) was: the shipped no-delay file (stage e, the paper's D0,
-# no intensity) as the start (training.unfold: its BatchNorms unfolded, its one motion channel
-# becomes causal channel 0, which is D0; the 7 new channels start at zero weight, so training
-# starts from D0's function), trained on the data of delayed stage h (train3 twice) with the
-# recipe of stage h. Make the data first (sim-v2-data.yaml, then training.posejitter for the
-# -jit copies), then from the repo root:
+# Causal mode, stage b3 (round 2, session 9): stage b2's best weights (rt-causal-sim-b2.yaml)
+# trained on at a lower rate, the same data and augmentation. From the repo root, after b2:
 #   motionbev train config/train/rt-causal-sim-b3.yaml   (add --resume to continue)
 # Relative paths are relative to this file.
 data:

@@ -1,10 +1,5 @@
-# Causal mode, stage b4 (round 2, session 9): a third start from the no-delay file, at a higher
-# rate still. Stage b2 (below) was: the shipped no-delay file (stage e, the paper's D0,
-# no intensity) as the start (training.unfold: its BatchNorms unfolded, its one motion channel
-# becomes causal channel 0, which is D0; the 7 new channels start at zero weight, so training
-# starts from D0's function), trained on the data of delayed stage h (train3 twice) with the
-# recipe of stage h. Make the data first (sim-v2-data.yaml, then training.posejitter for the
-# -jit copies), then from the repo root:
+# Causal mode, stage b4 (round 2, session 9): like stage b2 (rt-causal-sim-b2.yaml: the shipped
+# no-delay file as the start, the same data and augmentation) at a higher rate. From the repo root:
 #   motionbev train config/train/rt-causal-sim-b4.yaml   (add --resume to continue)
 # Relative paths are relative to this file.
 data:

@@ -25,7 +25,7 @@ import numpy as np
 import yaml
 
 from motionbev_core.baseline import BaselinePredictor
-from motionbev_core.config import MotionBEVConfig, load_preset
+from motionbev_core.config import MotionBEVConfig, Precision, load_preset
 from motionbev_core.errors import DatasetError
 from motionbev_core.io.semantickitti import MOS_MOVING, MOS_STATIC, KittiSequence, mos_classes
 from motionbev_core.scan import LABEL_MOVING, LABEL_UNKNOWN
@@ -107,7 +107,7 @@ class Tally:
 
 
 def runtime_for(mode: str, gate: dict[str, Any] | None = None,
-                precision: str = "float32") -> MotionBEVConfig:
+                precision: Precision = "float32") -> MotionBEVConfig:
     """The runtime config of the bundled models: the hdl64 preset (the models' own grid), with
     ``gate`` fields overridden and the network at ``precision`` (``model.precision``)."""
     return load_preset("hdl64").with_overrides(motion={"mode": mode}, gate=gate or {},
@@ -116,7 +116,7 @@ def runtime_for(mode: str, gate: dict[str, Any] | None = None,
 
 def evaluate_sequence(seq_dir: Path, tags: list[str], models: dict[str, Path],
                       tallies: dict[str, Tally], gate: dict[str, Any] | None = None,
-                      precision: str = "float32") -> None:
+                      precision: Precision = "float32") -> None:
     """Score every model (and the baseline of delayed / no-delay) on one sequence."""
     seq = KittiSequence(seq_dir)
     for mode, path in models.items():

@@ -51,7 +51,7 @@ def load_model_file_weights(net: MotionBEVNet, loaded: LoadedModel,
     """Load ``loaded``'s weights into ``net`` (see the module docstring); ``batches`` supply the
     statistics of the folded BatchNorms. Returns how many BatchNorms were unfolded."""
     theirs = loaded.module.state_dict()
-    mine = net.state_dict()
+    mine = net.state_dict()     # shares the network's storage: copies into it load the weights
     unknown = sorted(set(theirs) - set(mine))
     if unknown:
         raise ConfigError(f"init_from {loaded.path}: weights the training network lacks: "
@@ -68,7 +68,6 @@ def load_model_file_weights(net: MotionBEVNet, loaded: LoadedModel,
               if isinstance(m, nn.modules.batchnorm._BatchNorm) and f"{name}.weight" not in theirs]
     for bn in folded:
         _set_identity(bn, torch.zeros(bn.num_features), torch.ones(bn.num_features))
-    net.load_state_dict(mine)
     stats = _input_statistics(net, folded, batches, device)
     for bn, (mean, var) in zip(folded, stats, strict=True):
         _set_identity(bn, mean, var)
@@ -91,13 +90,14 @@ def _input_statistics(net: MotionBEVNet, norms: list[nn.modules.batchnorm._Batch
                       ) -> list[tuple[torch.Tensor, torch.Tensor]]:
     """Per-channel mean and (biased) variance of each BatchNorm's input over ``batches``, the
     network in eval mode (the folded ones computing the identity)."""
-    sums = [torch.zeros(3, bn.num_features, dtype=torch.float64) for bn in norms]
+    sums = [torch.zeros(2, bn.num_features, dtype=torch.float64) for bn in norms]
+    counts = [0] * len(norms)
 
     def hook(k: int):
         def record(_module: nn.Module, args: tuple[torch.Tensor, ...]) -> None:
             x = args[0].detach().transpose(0, 1).reshape(norms[k].num_features, -1).double()
-            sums[k] += torch.stack([torch.full_like(x[:, 0], x.shape[1]), x.sum(1),
-                                    (x * x).sum(1)]).cpu()
+            sums[k] += torch.stack([x.sum(1), (x * x).sum(1)]).cpu()
+            counts[k] += x.shape[1]
         return record
 
     handles = [bn.register_forward_pre_hook(hook(k)) for k, bn in enumerate(norms)]
@@ -111,14 +111,12 @@ def _input_statistics(net: MotionBEVNet, norms: list[nn.modules.batchnorm._Batch
         net.train(was_training)
         for h in handles:
             h.remove()
-    out = []
-    for s in sums:
-        if float(s[0, 0]) == 0:
-            raise ConfigError("init_from a model file needs training batches to measure its "
-                              "BatchNorm statistics; there were none")
-        mean = s[1] / s[0]
-        out.append((mean.float(), (s[2] / s[0] - mean * mean).float()))
-    return out
+    if not all(counts):
+        raise ConfigError("init_from a model file needs training batches to measure its "
+                          "BatchNorm statistics; there were none")
+    means = [s[0] / n for s, n in zip(sums, counts, strict=True)]
+    return [(mean.float(), (s[1] / n - mean * mean).float())
+            for s, n, mean in zip(sums, counts, means, strict=True)]
 
 
 def is_checkpoint(path: Path) -> bool:
