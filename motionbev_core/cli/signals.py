@@ -1,20 +1,29 @@
-"""SIGTERM stops a command exactly as Ctrl-C does, and no second signal interrupts the clean-up.
+"""SIGTERM stops a command exactly as Ctrl-C does, and nothing keeps a stopped command alive.
 
 ``timeout``, systemd and ``docker stop`` send SIGTERM, whose default action kills Python without
 running ``finally`` blocks, so a bag writer could not delete its hidden temporary folder. With
 :func:`install`, the first SIGINT or SIGTERM raises KeyboardInterrupt in the main thread (every
 context manager cleans up); later ones are only reported, so a second Ctrl-C can no longer break
-into the clean-up or into an exit handler (torch's among them) with a traceback.
+into the clean-up with a traceback. After the clean-up the process ends at once (``os._exit``):
+interpreter shutdown would join every worker thread and run every library's exit handler, and
+one stuck there (a thread waiting for a lock that the interrupted main thread never released)
+would keep a stopped command running for ever. A watchdog ends the process
+:data:`STOP_GRACE_S` after the signal if the clean-up itself does not finish.
 """
 
 from __future__ import annotations
 
+import os
 import signal
 import sys
+import threading
+import time
 from dataclasses import dataclass
 from types import FrameType
+from typing import NoReturn
 
 STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
+STOP_GRACE_S = 60.0   # the longest a clean-up may take after a stop signal
 
 
 @dataclass
@@ -22,6 +31,7 @@ class StopState:
     """Which signal stopped the process (None while none has)."""
 
     signum: int | None = None
+    grace_s: float = STOP_GRACE_S
 
     @property
     def exit_code(self) -> int | None:
@@ -45,30 +55,43 @@ class StopState:
     def _handle(self, signum: int, frame: FrameType | None) -> None:
         if self.signum is None:
             self.signum = signum
+            threading.Thread(target=self._watchdog, name="motionbev-stop-watchdog",
+                             daemon=True).start()
             raise KeyboardInterrupt
         print(f"{signal.Signals(signum).name} again: still cleaning up, please wait",
               file=sys.stderr)
 
-    def exit(self) -> None:
-        """Exit with :attr:`exit_code`, ignoring further stop signals: interpreter shutdown puts
-        Python's handlers back to the default action, so a late second Ctrl-C would otherwise
-        kill the process on its way out.
+    def _watchdog(self) -> None:
+        time.sleep(self.grace_s)
+        print(f"clean-up still running {self.grace_s:g} s after the stop signal: exiting without "
+              "it", file=sys.stderr)
+        _exit_now(self.exit_code)
 
-        A KeyboardInterrupt that left an ``exec`` of source text (rosbags compiles its message
-        (de)serialisers that way, on first use) makes CPython remember an "unhandled" Ctrl-C,
-        even when it was caught afterwards: ``python -m`` then ends by killing itself with
-        SIGINT, with nothing printed, instead of exiting with our code. CPython clears that
-        flag at the start of every such ``exec``, which is what the empty one below is for.
-        """
+    def exit(self) -> NoReturn:
+        """Exit with :attr:`exit_code` now: stdout and stderr flushed, further stop signals
+        ignored, no interpreter shutdown (see the module docstring). Call it after the clean-up.
+        (This also skips CPython's own exit path, which after a KeyboardInterrupt that left an
+        ``exec`` of source text, as rosbags' lazily compiled (de)serialisers are, would kill the
+        process with SIGINT instead of exiting with our code.)"""
         for sig in STOP_SIGNALS:
             signal.signal(sig, signal.SIG_IGN)
-        exec("")  # noqa: S102 - clears CPython's unhandled-KeyboardInterrupt flag (see above)
-        sys.exit(self.exit_code)
+        _exit_now(self.exit_code)
 
 
-def install() -> StopState:
+def _exit_now(code: int | None) -> NoReturn:
+    """Flush stdout and stderr, then end the process with ``code`` (no interpreter shutdown)."""
+    assert code is not None, "exit before any stop signal"
+    for stream in (sys.stdout, sys.stderr):
+        try:
+            stream.flush()
+        except (OSError, ValueError):   # a closed pipe or stream: nothing more to say
+            pass
+    os._exit(code)
+
+
+def install(grace_s: float = STOP_GRACE_S) -> StopState:
     """Route SIGINT and SIGTERM through one :class:`StopState` (call from the main thread)."""
-    state = StopState()
+    state = StopState(grace_s=grace_s)
     for sig in STOP_SIGNALS:
         signal.signal(sig, state._handle)
     return state
