@@ -7,7 +7,7 @@
 tune: :mod:`motionbev_core.allocator`.)
 
 For each architecture: a model file (the bundled delayed one for motionbev-lite and
-motionbev-rt, else random weights: timing does not depend on the weights) runs in a Segmenter
+motionbev-rt12, else random weights: timing does not depend on the weights) runs in a Segmenter
 over a simulated street (delayed mode, 8 motion channels). Stages come from Result.timings_ms
 (features = MotionWindow, preprocess = PolarGrid projection, encode = the PointNet and its
 column max, which a pipeline runs when the scan arrives, network = the rest: the motion column
@@ -53,7 +53,7 @@ from motionbev_core.sim.sequence import SimFrame, simulate_sequence
 
 # the bundled delayed-mode file of each architecture (random weights for the others)
 BUNDLED_BY_ARCH = {"motionbev-lite": "motionbev-lite-delayed.pt",
-                   "motionbev-rt": "motionbev-rt-delayed.pt"}
+                   "motionbev-rt12": "motionbev-rt-delayed.pt"}
 
 
 def model_file(arch_name: str, folder: Path) -> tuple[Path, str]:

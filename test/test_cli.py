@@ -183,6 +183,7 @@ def test_a_config_files_values_are_not_overwritten_by_option_defaults(sim, tmp_p
 def test_help_lists_the_choices_of_the_schema_and_rejects_others(option, choices):
     command = {"--arch": ["export", "m.pt"], "--storage": ["bag", "in", "out"]}.get(
         option, ["kitti", "seq", "--out", "x"])
-    assert choices in invoke(command[0], "--help")
+    help_text = runner.invoke(app, [command[0], "--help"], env={"COLUMNS": "400"}).output
+    assert choices in help_text   # a wide console: rich wraps a long choice list at its width
     result = runner.invoke(app, [*command, option, "no-such-choice"])
     assert result.exit_code == 2 and "'no-such-choice' is not one of" in result.output

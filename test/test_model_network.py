@@ -220,7 +220,7 @@ def test_empty_scan_gives_empty_output():
 
 
 @pytest.mark.parametrize("name", ["motionbev-lite", "motionbev-lite-d0", "motionbev-rt",
-                                  "motionbev-rt-d0"])
+                                  "motionbev-rt-d0", "motionbev-rt12"])
 def test_preset_grid_shapes_work(name):
     """The lite grid (240 x 180: widths 180, 90, 45, 22, 11) and the rt grid (160 x 128)
     run end to end, scripted."""

@@ -107,6 +107,11 @@ _LITE = ArchConfig("motionbev-lite", motion_channels=8, grid_size=(240, 180, 16)
 
 _RT = ArchConfig("motionbev-rt", motion_channels=8, grid_size=(160, 128, 16), width=6,
                  pointnet_dims=(16, 16), compression=8)
+# motionbev-rt12: motionbev-rt at twice the U-Net width (PointNet and compression unchanged), the
+# bundled delayed model since session 10: on val + val2 70.2 % against 61.8 % for the width-6 file
+# and 67.7 % for width 8, for a network stage of 1.5x (random weights, one thread, interleaved:
+# 17.0 against 11.3 ms; width 8: 11.8 ms). See models/README.md.
+_RT12 = _RT.replace(name="motionbev-rt12", width=12)
 
 ARCH_PRESETS: dict[str, ArchConfig] = {
     "motionbev": ArchConfig("motionbev", motion_channels=8, grid_size=REFERENCE_GRID),
@@ -115,6 +120,7 @@ ARCH_PRESETS: dict[str, ArchConfig] = {
     "motionbev-lite-d0": _LITE.replace(name="motionbev-lite-d0", motion_channels=1),
     "motionbev-rt": _RT,
     "motionbev-rt-d0": _RT.replace(name="motionbev-rt-d0", motion_channels=1),
+    "motionbev-rt12": _RT12,
 }
 
 
