@@ -6,8 +6,8 @@ running ``finally`` blocks, so a bag writer could not delete its hidden temporar
 context manager cleans up); later ones are only reported, so a second Ctrl-C can no longer break
 into the clean-up with a traceback. After the clean-up the process ends at once (``os._exit``):
 interpreter shutdown would join every worker thread and run every library's exit handler, and
-one stuck there (a thread waiting for a lock that the interrupted main thread never released)
-would keep a stopped command running for ever. A watchdog ends the process
+one stuck there (for example a thread waiting for a lock that the interrupted main thread never
+released) would keep a stopped command running for ever. A watchdog ends the process
 :data:`STOP_GRACE_S` after the signal if the clean-up itself does not finish.
 """
 
