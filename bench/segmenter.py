@@ -38,7 +38,7 @@ import torch
 from torch.utils.flop_counter import FlopCounterMode
 
 from motionbev_core import allocator
-from motionbev_core.config import load_preset
+from motionbev_core.config import PRECISIONS, load_preset
 from motionbev_core.model.arch import get_preset
 from motionbev_core.model.modelfile import config_for_arch, export_model
 from motionbev_core.model.network import (
@@ -145,7 +145,7 @@ def main() -> None:
     parser.add_argument("--archs", nargs="+", default=["motionbev", "motionbev-lite"])
     parser.add_argument("--authors", action="store_true",
                         help="also time the authors' forward stand-in (reference arch)")
-    parser.add_argument("--precision", choices=["float32", "bfloat16"], default="float32",
+    parser.add_argument("--precision", choices=PRECISIONS, default="float32",
                         help="model.precision of the Segmenter (the stand-in runs float32)")
     args = parser.parse_args()
     tuned = allocator.tune()

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import math
 from pathlib import Path
-from typing import Any, Literal
+from typing import Any, Literal, get_args
 
 import yaml
 from pydantic import BaseModel, ConfigDict, ValidationError, model_validator
@@ -27,6 +27,7 @@ Device = Literal["cpu", "cuda", "auto"]
 # architecture on a CPU with native bf16, AVX512-BF16; labels may differ near the decision
 # boundary)
 Precision = Literal["float32", "bfloat16"]
+PRECISIONS: tuple[str, ...] = get_args(Precision)
 
 
 def _require(ok: bool, field: str, what: str) -> None:

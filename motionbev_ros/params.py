@@ -116,8 +116,9 @@ class NodeParams:
     device: str = _schema_param("model.device", "torch device")
     precision: str = _schema_param(
         "model.precision", "float32, or bfloat16: the network under torch autocast (for the "
-        "reference architecture on CPUs with native bf16; the bundled rt models ran slower in "
-        "it; labels may differ near the decision boundary)")
+        "reference architecture on CPUs with native bf16; measured slower for the width-6 rt "
+        "files, faster for the width-12 delayed one; labels may differ near the decision "
+        "boundary)")
     num_threads: int = _param(
         1, "torch CPU threads of the network (and, at 2 or more, the motion features' two "
         "threads): with pipeline each of the two worker threads keeps a core busy, so 1 on a "

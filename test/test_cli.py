@@ -19,8 +19,9 @@ from motionbev_core.model.modelfile import load_model
 runner = CliRunner(env={"COLUMNS": "200"})
 
 
-def invoke(*args: str) -> str:
-    result = runner.invoke(app, [str(a) for a in args])
+def invoke(*args: str, columns: int = 200) -> str:
+    """Output of a successful command; a wide ``columns`` keeps rich from wrapping long lines."""
+    result = runner.invoke(app, [str(a) for a in args], env={"COLUMNS": str(columns)})
     assert result.exit_code == 0, result.output
     return result.output
 
@@ -162,9 +163,7 @@ def test_a_config_files_values_are_not_overwritten_by_option_defaults(sim, tmp_p
     png = tmp_path / "motion.png"
 
     def flat(*args) -> str:    # a wide console: rich crops the line at the console's width
-        result = runner.invoke(app, [str(a) for a in args], env={"COLUMNS": "400"})
-        assert result.exit_code == 0, result.output
-        return " ".join(result.output.split())
+        return " ".join(invoke(*args, columns=400).split())
 
     assert "motion features (no_delay, network grid)" in flat(
         "features", sim, "--config", cfg, "--png", png)
@@ -183,7 +182,6 @@ def test_a_config_files_values_are_not_overwritten_by_option_defaults(sim, tmp_p
 def test_help_lists_the_choices_of_the_schema_and_rejects_others(option, choices):
     command = {"--arch": ["export", "m.pt"], "--storage": ["bag", "in", "out"]}.get(
         option, ["kitti", "seq", "--out", "x"])
-    help_text = runner.invoke(app, [command[0], "--help"], env={"COLUMNS": "400"}).output
-    assert choices in help_text   # a wide console: rich wraps a long choice list at its width
+    assert choices in invoke(command[0], "--help", columns=400)   # rich wraps long choice lists
     result = runner.invoke(app, [*command, option, "no-such-choice"])
     assert result.exit_code == 2 and "'no-such-choice' is not one of" in result.output

@@ -32,7 +32,7 @@ def test_bfloat16_labels_agree_with_float32():
                           np.concatenate([r.moving_prob for r in results]))
     (label32, prob32), (label16, prob16) = out["float32"], out["bfloat16"]
     assert (label32 == LABEL_MOVING).sum() > 1000
-    assert np.mean(label32 == label16) > 0.995     # 0.9985 when written
+    assert np.mean(label32 == label16) > 0.995     # 0.9985 (width-6 file), 0.9996 (width 12)
     scored = np.isfinite(prob32)     # NaN: points outside the grid
     assert not np.array_equal(prob32[scored], prob16[scored])
     assert np.abs(prob32[scored].astype(np.float64) - prob16[scored]).max() < 0.2

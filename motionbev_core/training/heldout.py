@@ -25,7 +25,7 @@ import numpy as np
 import yaml
 
 from motionbev_core.baseline import BaselinePredictor
-from motionbev_core.config import MotionBEVConfig, Precision, load_preset
+from motionbev_core.config import PRECISIONS, MotionBEVConfig, Precision, load_preset
 from motionbev_core.errors import DatasetError
 from motionbev_core.io.semantickitti import MOS_MOVING, MOS_STATIC, KittiSequence, mos_classes
 from motionbev_core.scan import LABEL_MOVING, LABEL_UNKNOWN
@@ -148,7 +148,7 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--manifest", type=Path, help="default: SPLIT/manifest.json")
     parser.add_argument("--gate", action="append", default=[], metavar="FIELD=VALUE",
                         help="override a motion-evidence gate field (repeat), e.g. dilate=0")
-    parser.add_argument("--precision", choices=["float32", "bfloat16"], default="float32",
+    parser.add_argument("--precision", choices=PRECISIONS, default="float32",
                         help="model.precision of the networks")
     args = parser.parse_args(argv)
     bad = [a for a in args.model + args.gate if "=" not in a]
