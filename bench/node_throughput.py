@@ -12,10 +12,12 @@ started as the tests start it (the console script next to this interpreter, else
 ``/motionbev/labeled`` (with ``--all-outputs`` also to ``~/moving`` and ``~/static``, which the
 node builds only while something subscribes). Reported per mode:
 
-- scans in (published), labelled (received), dropped (published - labelled - the scans still in
-  the delayed window at the end), the node's own ``dropped_queue`` counter;
+- scans in (published), labelled (received; in delayed mode the last N-1 come from the node's
+  flush after ``flush_after_s`` without input, counted apart), dropped (published - labelled,
+  less those last N-1 when ``-p flush_after_s=0``), the node's own ``dropped_queue`` counter;
 - latency: receipt of a labelled cloud - publish of the scan that completed it (for no_delay
-  that scan itself, for delayed the one N-1 scans later), p50 / p90 / max;
+  that scan itself, for delayed the one N-1 scans later; the flushed ones are left out),
+  p50 / p90 / max;
 - label age: receipt - stamp of the labelled scan, p50;
 - the node's CPU (percent of one core, over the stream) and peak RSS (VmHWM);
 - the node's own stage timings (decode, pose, preprocess, features, encode, network, gate, publish,
@@ -56,6 +58,7 @@ from motionbev_core.sim.sequence import simulate_sequence  # noqa: E402
 from motionbev_core.stamps import split_stamp, stamp_to_ns  # noqa: E402
 from motionbev_core.transforms import quat_from_matrix  # noqa: E402
 from motionbev_ros.cloud_factory import rclpy_cloud  # noqa: E402
+from motionbev_ros.params import default_of  # noqa: E402
 from motionbev_ros.spin import spin_in_thread  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[1]
@@ -79,6 +82,7 @@ class ModeResult:
     mode: str
     published: int = 0
     labelled: int = 0
+    flushed: int = 0      # of those labelled: the delayed window's last scans, at the flush
     expected: int = 0
     node_dropped: int = 0
     latency_ms: list[float] = field(default_factory=list)
@@ -263,7 +267,8 @@ def run_mode(mode: str, frames: list[Frame], msgs: list[PointCloud2], args: argp
         result.rss_peak_mb = proc_rss_peak_mb(node.pid)
         delay = 7 if mode == "delayed" else 0
         result.published = count
-        result.expected = count - delay
+        result.expected = count - (0 if params.get("flush_after_s", default_of("flush_after_s"))
+                                   else delay)
         with bench._lock:
             received = list(bench.received)
             result.stage_ms = {k: float(np.median(v)) for k, v in bench.stage_ms.items()}
@@ -274,8 +279,10 @@ def run_mode(mode: str, frames: list[Frame], msgs: list[PointCloud2], args: argp
                 continue       # a warm-up or stray message
             labelled.add(k)
             result.labelled += 1
-            completing = publish_ns[min(k + delay, count - 1)]
-            result.latency_ms.append((receipt - completing) / 1e6)
+            if k + delay >= count:  # no later scan completed it: the flush did
+                result.flushed += 1
+                continue
+            result.latency_ms.append((receipt - publish_ns[k + delay]) / 1e6)
             result.age_ms.append((receipt - stamp) / 1e6)
         result.node_dropped = bench.dropped_queue
         result.missing = sorted(set(range(result.expected)) - labelled)
@@ -337,7 +344,9 @@ def main() -> None:
           "ms | label age p50 ms | node CPU % | node RSS peak MB |")
     print("|---|---|---|---|---|---|---|---|---|")
     for r in results:
-        print(f"| {r.mode} | {r.published} | {r.labelled} | {r.dropped} | {r.node_dropped} | "
+        flushed = f" ({r.flushed} at the flush)" if r.flushed else ""
+        print(f"| {r.mode} | {r.published} | {r.labelled}{flushed} | {r.dropped} | "
+              f"{r.node_dropped} | "
               f"{percentile(r.latency_ms, 50):.0f} / {percentile(r.latency_ms, 90):.0f} / "
               f"{max(r.latency_ms, default=float('nan')):.0f} | {percentile(r.age_ms, 50):.0f} | "
               f"{r.cpu_percent:.0f} | {r.rss_peak_mb:.0f} |")

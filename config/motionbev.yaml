@@ -10,6 +10,8 @@
     queue_depth: 1                  # scans waiting for the worker; newest wins, drops are counted
     pipeline: true                  # network + publish of one scan overlap the next scan's features
     max_label_age_s: 0.0            # drop (and count) older labels; 0 = no limit (dynamic)
+    flush_after_s: 1.0              # delayed: publish the window's pending scans after this long
+                                    # without input (wall s); 0 = never (dynamic)
 
     # --- poses ---
     pose_source: odometry           # odometry | kiss_icp (in-process, published on ~/odometry)

@@ -220,6 +220,11 @@ class MotionWindow:
         """Scans currently held."""
         return len(self._frames)
 
+    @property
+    def unlabelled(self) -> int:
+        """Scans held whose output is still to come (delayed mode: all of them)."""
+        return len(self._frames) if self._delayed else 0
+
     def push(self, xyz: np.ndarray, pose: np.ndarray, token: Any = None) -> list[MotionOutput]:
         """Add a scan (finite float [M, 3] sensor-frame points, T_world_sensor [4, 4])."""
         points = _check_points(xyz)

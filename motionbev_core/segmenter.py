@@ -214,6 +214,11 @@ class Segmenter:
         return self.window.fill
 
     @property
+    def unlabelled(self) -> int:
+        """Scans in the window still without a result (delayed mode), which a flush labels."""
+        return self.window.unlabelled
+
+    @property
     def window_spacing_s(self) -> float | None:
         """Mean stamp spacing of the scans in the motion window (the models are trained on
         0.1 s); larger when scans are dropped upstream. None with fewer than two scans."""
@@ -238,7 +243,7 @@ class Segmenter:
         if scan.pose is None:
             raise PoseError(f"scan at stamp {scan.stamp_ns} ns has no pose")
         jump = self.is_time_jump(scan.stamp_ns)
-        outputs = self._flush_window() if jump else []
+        outputs = self.prepare_flush() if jump else []
         self.resets += int(jump)
         self._last_stamp_ns = scan.stamp_ns
         self._stamps.append(scan.stamp_ns)
@@ -277,7 +282,7 @@ class Segmenter:
 
     def flush(self, stale_before_ns: int | None = None) -> list[Result]:
         """End of sequence: the results of every scan still in the window, in order."""
-        return self.infer(self._flush_window(), stale_before_ns)
+        return self.infer(self.prepare_flush(), stale_before_ns)
 
     def reset(self, stale_before_ns: int | None = None) -> list[Result]:
         """Time jump or pose loss: finish the pending scans, then start a fresh window."""
@@ -313,8 +318,9 @@ class Segmenter:
             pending.encoded = self._staged.encode(pending.proj)
             pending.timings_ms["encode"] = (time.perf_counter() - t0) * 1e3
 
-    def _flush_window(self) -> list[MotionOutput]:
-        """Every scan still in the window, with the channels it has; the window starts afresh."""
+    def prepare_flush(self) -> list[MotionOutput]:
+        """The :meth:`prepare` half of :meth:`flush`: every scan still in the window, with the
+        channels it has, for :meth:`infer`; the window starts afresh."""
         self._last_stamp_ns = None
         self._stamps.clear()
         t0 = time.perf_counter()

@@ -55,7 +55,7 @@ class Step:
     """What one :meth:`StreamRunner.push` did (or :meth:`~StreamRunner.prepare`, with the
     network still to run on ``pending``)."""
 
-    scan: Scan | None               # the decoded scan with its pose; None when skipped
+    scan: Scan | None               # the decoded scan with its pose; None: skipped, or a flush
     results: list[Result] = field(default_factory=list)
     skipped: StreamEvent | None = None
     restarted: bool = False
@@ -126,7 +126,12 @@ class StreamRunner(Generic[M]):
 
     def flush(self) -> list[Result]:
         """End of the stream: the results of every scan still in the window."""
-        return self._finish(self.segmenter.flush())
+        return self.finish(self.prepare_flush()).results
+
+    def prepare_flush(self) -> Step:
+        """:meth:`flush` up to the network (for :meth:`finish`, as from :meth:`prepare`): the
+        scans still in the window, pending; the window starts afresh."""
+        return Step(None, pending=self.segmenter.prepare_flush())
 
     def _finish(self, results: list[Result]) -> list[Result]:
         for result in results:

@@ -5,8 +5,9 @@ only enqueue; a worker thread prepares each cloud (decode; pose: odometry interp
 cloud stamp, or KISS-ICP; projection and motion features) and, with ``pipeline`` (the default),
 hands it to a second one that runs the network and the gate and publishes, while the first
 prepares the next cloud. Every output copies the
-header of the scan it labels: in delayed mode that is the scan N-1 frames back, and the last N-1
-scans of a stream are never published (there is no later scan to complete them).
+header of the scan it labels: in delayed mode that is the scan N-1 frames back; the last N-1
+scans of a stream, which no later scan completes, are labelled and published once no cloud has
+arrived for ``flush_after_s`` (with the channels they have; the next cloud starts a new window).
 
 Topics (relative to the node namespace): in ``points`` (PointCloud2), ``odom`` (Odometry, with
 pose_source=odometry); out ``~/labeled``, ``~/moving``, ``~/static`` (PointCloud2),
@@ -142,6 +143,7 @@ class MotionBEVNode(Node):
         self._queue = LatestQueue(p.queue_depth)
         self._stop = threading.Event()
         self._newest_stamp_ns: int | None = None     # of the latest input cloud (label age)
+        self._received: float | None = None          # time.monotonic() of the latest cloud
         self._published_stamp_ns: int | None = None  # of the latest published result
         tf2 = tf2_available()
         if transforms is None and tf2:
@@ -206,7 +208,8 @@ class MotionBEVNode(Node):
     def _on_points(self, msg: PointCloud2) -> None:
         self.stats.count("frames_in")
         self._newest_stamp_ns = stamp_to_ns(msg.header.stamp)
-        if self._queue.put((msg, time.monotonic())):
+        self._received = time.monotonic()
+        if self._queue.put((msg, self._received)):
             self.stats.count("dropped_queue")
             self._log.warn("queue", "worker busy: dropped the oldest queued scan (queue_depth "
                            f"{self.params.queue_depth})")
@@ -252,8 +255,15 @@ class MotionBEVNode(Node):
         thread.start()
         return thread
 
-    def _take_input(self) -> tuple[PointCloud2, float] | None:
-        return self._queue.get(timeout=0.1)
+    def _take_input(self) -> tuple[PointCloud2 | None, float] | None:
+        """The next queued cloud; ``(None, now)`` when the window's pending scans are due for a
+        flush (``flush_after_s`` without a cloud; latency then counts from the flush)."""
+        item = self._queue.get(timeout=0.1)
+        after, received, now = self.params.flush_after_s, self._received, time.monotonic()
+        if item is None and after > 0 and received is not None and self.segmenter.unlabelled \
+                and now - received >= after:
+            return None, now
+        return item
 
     def _take_prepared(self) -> Prepared | None:
         try:
@@ -261,7 +271,7 @@ class MotionBEVNode(Node):
         except queue.Empty:
             return None
 
-    def _hand_over(self, item: tuple[PointCloud2, float]) -> None:
+    def _hand_over(self, item: tuple[PointCloud2 | None, float]) -> None:
         """Prepare a cloud and wait for the network thread to take it (new clouds meanwhile
         queue up, oldest dropped: ``queue_depth``)."""
         prepared = self._prepare(*item)
@@ -307,9 +317,14 @@ class MotionBEVNode(Node):
         self._publish_diagnostics()
         self.context.try_shutdown()
 
-    def _prepare(self, msg: PointCloud2, received: float) -> Prepared | None:
-        """Decode, pose, projection and motion features (and ~/odometry); None when skipped."""
+    def _prepare(self, msg: PointCloud2 | None, received: float) -> Prepared | None:
+        """Decode, pose, projection and motion features (and ~/odometry), or with ``msg`` None
+        the window's flush; None when skipped or nothing was pending."""
         seg = self.segmenter
+        if msg is None:
+            flush = self._runner.prepare_flush()
+            self.stats.count("flushed", len(flush.pending))
+            return Prepared(flush, received) if flush.pending else None
         bad_intensity = seg.bad_intensity
         step = self._runner.prepare(msg)
         if seg.bad_intensity != bad_intensity:
@@ -338,12 +353,13 @@ class MotionBEVNode(Node):
             self.stats.count("dropped_stale", seg.dropped_stale - stale)
             self._log.warn("stale", f"dropped {seg.dropped_stale - stale} label(s) older than "
                            f"max_label_age_s {p.max_label_age_s} s (the worker is behind)")
-        assert step.scan is not None, "prepared steps hold a scan"
+        newest = step.scan.stamp_ns if step.scan is not None else self._newest_stamp_ns
+        assert newest is not None, "a flush follows a cloud"
         for result in step.results:
             if self._too_old(result.scan.stamp_ns):  # it aged while the network ran
                 self.stats.count("dropped_stale")
                 continue
-            self._publish(result, step.scan.stamp_ns, prepared.received)
+            self._publish(result, newest, prepared.received)
 
     def _too_old(self, stamp_ns: int) -> bool:
         """Older than max_label_age_s against the newest input stamp (never with 0)."""

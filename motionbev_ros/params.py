@@ -142,6 +142,11 @@ class NodeParams:
         "dropped, before the network runs and again before publishing, and counted "
         "(dropped_stale); 0: no limit. Delayed-mode labels are (N-1) scan periods old by design "
         "(0.7 s at 10 Hz)", bounds=(0.0, 3600.0), dynamic=True)
+    flush_after_s: float = _param(
+        1.0, "delayed mode: after this long (s, wall time) without an input cloud, label and "
+        "publish the scans still in the motion window, with the channels they have (the "
+        "stream's last N-1, which no later scan completes; counted in flushed) and start a "
+        "fresh window; 0: never", bounds=(0.0, 3600.0), dynamic=True)
     input_reliability: str = _param(
         "best_effort", "QoS of points and odom: best_effort (SensorDataQoS, live drivers) or "
         "reliable (bag replay, no scan lost)", choices=("best_effort", "reliable"))

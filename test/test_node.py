@@ -1,8 +1,7 @@
 """motionbev_node over real rclpy on loopback DDS: outputs, pose pairing, KISS-ICP, bad input.
 
-Delayed mode: for K input scans the node publishes the first K-7 during the run; the last 7
-never complete (no later scans) and are not published (flushing at shutdown cannot be
-delivered reliably).
+Delayed mode: for K input scans the node publishes the first K-7 during the run; the last 7,
+which no later scan completes, once no cloud has come for ``flush_after_s`` (the flush).
 """
 
 from __future__ import annotations
@@ -94,9 +93,9 @@ def _drive_subprocess(models: dict[str, str], model_path: str | None = None,
         odom = part.publisher(Odometry, "/odom")
         part.wait_connected([clouds, odom], OUTPUTS, timeout=60, node=proc)
         publish_sequence(clouds, seq.clouds, odom, seq.odometry)
-        expected = frames - DELAY
-        part.wait_for(lambda: all(len(part.messages(t)) >= expected for t in OUTPUTS), 60)
-        diag = part.wait_diagnostics(lambda d: d.get("frames_out") == str(expected), 10)
+        # the last DELAY scans come from the flush, flush_after_s (1 s) after the last cloud
+        part.wait_for(lambda: all(len(part.messages(t)) >= frames for t in OUTPUTS), 60)
+        diag = part.wait_diagnostics(lambda d: d.get("frames_out") == str(frames), 10)
         pids = [proc.pid, os.getpid()]
         sockets, from_proc = bound_sockets(pids), sockets_proc(pids)
         time.sleep(0.3)  # nothing more may arrive
@@ -119,9 +118,8 @@ def _labels(msg: PointCloud2) -> np.ndarray:
 def test_delayed_outputs_label_every_input_point(delayed_run):
     run = delayed_run
     labeled = run.outputs["/motionbev/labeled"]
-    assert len(labeled) == K - DELAY
-    assert [stamp_to_ns(m.header.stamp) for m in labeled] == run.seq.stamps[:K - DELAY]
-    for msg, cloud, rec in zip(labeled, run.seq.clouds, run.seq.records, strict=False):
+    assert [stamp_to_ns(m.header.stamp) for m in labeled] == run.seq.stamps
+    for msg, cloud, rec in zip(labeled, run.seq.clouds, run.seq.records, strict=True):
         assert msg.header.frame_id == cloud.header.frame_id
         assert msg.width * msg.height == cloud.width * cloud.height
         out = decode(msg).records
@@ -156,12 +154,13 @@ def test_moving_and_static_partition_the_finite_points(delayed_run):
 def test_delayed_diagnostics(delayed_run):
     diag = delayed_run.diagnostics
     assert diag["level"] == "0", diag
-    assert diag["frames_in"] == str(K) and diag["frames_out"] == str(K - DELAY)
+    assert diag["frames_in"] == str(K) and diag["frames_out"] == str(K)
     for counter in ("dropped_queue", "pose_failures", "bad_messages", "empty_scans", "errors"):
         assert diag[counter] == "0", counter
-    assert diag["window_fill"] == str(DELAY)
+    assert diag["flushed"] == str(DELAY) and diag["window_fill"] == "0"
     assert diag["device"] == "cpu" and diag["model"] == "test-tiny" and diag["mode"] == "delayed"
-    assert float(diag["stamp_lag_s"]) == pytest.approx(0.7, abs=1e-6)
+    # the period's mean: 0.7 s for a scan completed by a later one, 0.6 .. 0 for the flushed
+    assert 0.0 <= float(diag["stamp_lag_s"]) <= 0.7 + 1e-6
     for key in ("network_ms", "features_ms", "total_ms", "publish_ms", "latency_ms"):
         assert float(diag[key]) > 0, key
 
@@ -187,8 +186,9 @@ def test_trained_model_finds_the_moving_box(models):
         pytest.skip(f"needs the bundled trained model: {exc}")
     run = _drive_subprocess(models, model_path="", frames=2 * DELAY + 6)
     moving = on_box = hits = 0
-    # scans 0..6 have only the channels of windows after them; score the complete ones
-    for k, msg in list(enumerate(run.outputs["/motionbev/labeled"]))[DELAY:]:
+    # scans 0..6 have only the channels of windows after them, the last 7 (flushed) only those
+    # of windows before them; score the complete ones
+    for k, msg in list(enumerate(run.outputs["/motionbev/labeled"]))[DELAY:-DELAY]:
         is_moving = _labels(msg) == 1
         box = run.seq.on_box[k]
         moving += is_moving.sum()
@@ -364,7 +364,8 @@ def test_stamp_going_back_restarts_the_window(models, capfd):
     domain = free_domain_id()
     seq = street_sequence(frames=K)
     replay = 4
-    node = InProcessNode(domain, model_path=models["delayed"], **LOSSLESS)
+    # (no flush: the replay may come more than flush_after_s after the first pass)
+    node = InProcessNode(domain, model_path=models["delayed"], flush_after_s=0.0, **LOSSLESS)
     part = _participant(domain)
     try:
         clouds = part.publisher(PointCloud2, "/points")

@@ -69,7 +69,7 @@ def test_shipped_params_file_lists_every_parameter_with_its_default():
 def test_descriptors_read_only_except_the_dynamic_ones():
     dynamic = {n for n in P.PARAM_FIELDS if not P.descriptor(n).read_only}
     assert dynamic == {"pose_tolerance_s", "pose_wait_s", "static_includes_out_of_range",
-                       "max_label_age_s", "lazy_outputs"}
+                       "max_label_age_s", "lazy_outputs", "flush_after_s"}
     assert P.descriptor("num_threads").integer_range[0].to_value == 256
     fp = P.descriptor("pose_wait_s").floating_point_range[0]
     assert (fp.from_value, fp.to_value) == (0.0, 10.0)

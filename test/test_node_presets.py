@@ -45,15 +45,15 @@ def test_every_preset_labels_with_the_bundled_model(preset, mode):
         clouds, odom = part.publisher(PointCloud2, "/points"), part.publisher(Odometry, "/odom")
         part.wait_connected([clouds, odom], [LABELED], peer=node)
         publish_sequence(clouds, seq.clouds, odom, seq.odometry)
-        expected = FRAMES - node.node.segmenter.delay_frames
-        assert part.wait_for(lambda: len(part.messages(LABELED)) >= expected, 60)
+        # delayed: the last scans come from the flush, flush_after_s after the last cloud
+        assert part.wait_for(lambda: len(part.messages(LABELED)) >= FRAMES, 60)
     finally:
         node.close()
         part.close()
     assert model.is_file() and grid.mask_out_of_grid, "the bundled models mask outside points"
     assert (grid.rho_min, grid.rho_max) == (1.85, 50.15), "the grid is the model's"
     labeled = part.messages(LABELED)
-    assert len(labeled) == expected
+    assert len(labeled) == FRAMES
     for msg in labeled:
         rec = decode(msg).records
         label = np.asarray(rec["label"])

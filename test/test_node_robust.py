@@ -164,10 +164,22 @@ def test_stale_labels_are_dropped_and_counted(models):
     """Delayed labels are 0.7 s old by design: with max_label_age_s 0.3 none may go out."""
     seq = street_sequence(frames=10)
     params = {"mode": "delayed", "model_path": models["delayed"], "max_label_age_s": 0.3,
-              **LOSSLESS}
+              "flush_after_s": 0.0, **LOSSLESS}
     labeled, totals = _run(params, seq.clouds, wait_for=1, timeout=5.0)
     assert labeled == []
     assert totals["dropped_stale"] == 10 - 7 and totals["frames_out"] == 0
+
+
+@pytest.mark.parametrize("pipeline", [True, False], ids=["pipeline", "one-worker"])
+def test_a_stream_that_stops_is_flushed(models, pipeline):
+    """Delayed mode: the 7 scans no later scan completes come out flush_after_s after the last
+    cloud, in order, and the window starts afresh."""
+    seq = street_sequence(frames=9)
+    params = {"mode": "delayed", "model_path": models["delayed"], "pipeline": pipeline,
+              "flush_after_s": 0.3, **LOSSLESS}
+    labeled, totals = _run(params, seq.clouds, wait_for=9, timeout=30.0)
+    assert [stamp_to_ns(m.header.stamp) for m in labeled] == seq.stamps
+    assert totals["flushed"] == 7 and totals["frames_out"] == 9 and totals["errors"] == 0
 
 
 def test_double_sigint_exits_cleanly(models):
