@@ -2,10 +2,13 @@
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import os
+import signal
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import numpy as np
@@ -398,6 +401,52 @@ def test_stop_after_s_ends_the_run_early_and_still_exports(street_seq, tmp_path)
     summary = train(cfg_path, progress=False)
     assert summary.epochs == 1 and summary.iterations == 1
     assert summary.model_path.is_file() and summary.best_val_iou is not None
+
+
+def test_a_stop_request_ends_the_run_after_the_current_step_and_still_exports(street_seq,
+                                                                               tmp_path):
+    asked = []
+
+    class AfterThreeSteps:   # a StopSwitch that turns true at the fourth look (mid-epoch 1)
+        def __call__(self):
+            asked.append(1)
+            return len(asked) > 3
+
+        def armed(self):
+            return contextlib.nullcontext()
+
+    cfg_path = tmp_path / "train.yaml"
+    cfg_path.write_text(yaml.safe_dump(tiny_config([street_seq], [street_seq], epochs=5)))
+    summary = train(cfg_path, progress=False, stop=AfterThreeSteps())
+    assert summary.epochs == 1 and summary.iterations == 4
+    assert summary.model_path.is_file() and summary.last_checkpoint.is_file()
+    resumed = train(cfg_path, resume=True, progress=False)   # goes on from there
+    assert resumed.epochs == 5 and resumed.iterations == 4 + 4 * 10
+
+
+@pytest.mark.slow
+def test_ctrl_c_stops_training_after_the_step_with_validation_and_export(street_seq, tmp_path):
+    """`motionbev train`: the first SIGINT asks, the run validates, saves, exports, exits 130."""
+    cfg_path = tmp_path / "train.yaml"
+    cfg_path.write_text(yaml.safe_dump(tiny_config([street_seq], [street_seq], epochs=1000)))
+    proc = subprocess.Popen([sys.executable, "-m", "motionbev_core.cli", "train", str(cfg_path),
+                             "--no-progress"], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True, env=dict(os.environ, COLUMNS="200"))
+    metrics = tmp_path / "run" / "metrics.csv"
+    deadline = time.monotonic() + 120
+    while not (metrics.exists() and len(_read_metrics(metrics)) >= 5):
+        assert proc.poll() is None, proc.communicate()
+        assert time.monotonic() < deadline, "training never started"
+        time.sleep(0.1)
+    proc.send_signal(signal.SIGINT)
+    out, err = proc.communicate(timeout=120)
+    assert proc.returncode == 130, err
+    assert "SIGINT: stopping after this training step" in err and "Traceback" not in err, err
+    assert "best val moving IoU" in out
+    epochs = [r for r in _read_metrics(metrics) if r["kind"] == "epoch"]
+    assert 1 <= len(epochs) < 1000 and epochs[-1]["val_iou"] != ""
+    assert sorted(p.name for p in (tmp_path / "run").glob("*.pt")) == ["best.pt", "last.pt",
+                                                                        "model.pt"]
 
 
 def test_bn_recalibration_averages_the_statistics_before_validation(street_seq, tmp_path):

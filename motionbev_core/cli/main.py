@@ -176,11 +176,14 @@ def train(config: Annotated[Path, typer.Argument(help="training config YAML")],
           False,
           show_progress: Annotated[bool, typer.Option("--progress/--no-progress")] = True
           ) -> None:
-    """Train a model (CPU, or GPUs with torchrun --nproc_per_node K); exports the best one."""
+    """Train a model (CPU, or GPUs with torchrun --nproc_per_node K); exports the best one.
+    Ctrl-C or SIGTERM stops it after the current step, with validation, checkpoint and export
+    (--resume goes on from there); a second one stops at once."""
     with one_line_errors():
         from motionbev_core.training import train as run_train
 
-        summary = run_train(config, resume=resume, progress=show_progress)
+        summary = run_train(config, resume=resume, progress=show_progress, stop=signals.StopRequest(
+            "this training step (validation, checkpoint and export follow)"))
     console.print(f"best val moving IoU {summary.best_val_iou} at epoch {summary.best_epoch}; "
                   f"model: {summary.model_path}")
 

@@ -9,6 +9,9 @@ interpreter shutdown would join every worker thread and run every library's exit
 one stuck there (for example a thread waiting for a lock that the interrupted main thread never
 released) would keep a stopped command running for ever. A watchdog ends the process
 :data:`STOP_GRACE_S` after the signal if the clean-up itself does not finish.
+
+While a :class:`StopRequest` is armed (training's epochs) the first signal only asks the work
+to stop at its next step (it then validates, saves and exports); a second one stops at once.
 """
 
 from __future__ import annotations
@@ -18,6 +21,8 @@ import signal
 import sys
 import threading
 import time
+from collections.abc import Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass
 from types import FrameType
 from typing import NoReturn
@@ -28,10 +33,12 @@ STOP_GRACE_S = 60.0   # the longest a clean-up may take after a stop signal
 
 @dataclass
 class StopState:
-    """Which signal stopped the process (None while none has)."""
+    """Which signal stopped the process, or asked it to stop (None while none has)."""
 
     signum: int | None = None
     grace_s: float = STOP_GRACE_S
+    when_done: str | None = None   # while set, the first signal only asks: what will finish
+    _interrupted: bool = False     # a KeyboardInterrupt was raised
 
     @property
     def exit_code(self) -> int | None:
@@ -53,13 +60,20 @@ class StopState:
         return False
 
     def _handle(self, signum: int, frame: FrameType | None) -> None:
+        name = signal.Signals(signum).name
+        if self._interrupted:
+            print(f"{name} again: still cleaning up, please wait", file=sys.stderr)
+            return
         if self.signum is None:
             self.signum = signum
-            threading.Thread(target=self._watchdog, name="motionbev-stop-watchdog",
-                             daemon=True).start()
-            raise KeyboardInterrupt
-        print(f"{signal.Signals(signum).name} again: still cleaning up, please wait",
-              file=sys.stderr)
+            if self.when_done is not None:
+                print(f"{name}: stopping after {self.when_done}; {name} again stops at once",
+                      file=sys.stderr)
+                return
+        self._interrupted = True
+        threading.Thread(target=self._watchdog, name="motionbev-stop-watchdog",
+                         daemon=True).start()
+        raise KeyboardInterrupt
 
     def _watchdog(self) -> None:
         time.sleep(self.grace_s)
@@ -89,9 +103,38 @@ def _exit_now(code: int | None) -> NoReturn:
     os._exit(code)
 
 
+_installed: list[StopState] = []   # the one install() made
+
+
 def install(grace_s: float = STOP_GRACE_S) -> StopState:
     """Route SIGINT and SIGTERM through one :class:`StopState` (call from the main thread)."""
     state = StopState(grace_s=grace_s)
     for sig in STOP_SIGNALS:
         signal.signal(sig, state._handle)
+    _installed[:] = [state]
     return state
+
+
+@dataclass(frozen=True)
+class StopRequest:
+    """A stop signal as a request, for work that can end cleanly at its next step: true once a
+    signal came; while :meth:`armed`, the first signal only asks (``what``, a phrase such as
+    "this step", still runs) and a second one stops at once. Without :func:`install` (a
+    library caller) it never turns true."""
+
+    what: str
+
+    def __call__(self) -> bool:
+        return bool(_installed) and _installed[0].signum is not None
+
+    @contextmanager
+    def armed(self) -> Iterator[None]:
+        if not _installed:
+            yield
+            return
+        state = _installed[0]
+        state.when_done = self.what
+        try:
+            yield
+        finally:
+            state.when_done = None

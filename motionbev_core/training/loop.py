@@ -15,9 +15,10 @@ import math
 import sys
 import time
 from collections.abc import Iterator
-from contextlib import contextmanager
+from contextlib import AbstractContextManager, contextmanager, nullcontext
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Protocol
 
 import numpy as np
 import torch
@@ -75,10 +76,30 @@ class TrainSummary:
     class_weights: list[float]
 
 
-def train(config_path: Path, resume: bool = False, progress: bool = True) -> TrainSummary:
+class StopSwitch(Protocol):
+    """Asks a run to end after its current step, as ``stop_after_s`` does (the CLI's
+    :class:`~motionbev_core.cli.signals.StopRequest`: Ctrl-C while the epochs run)."""
+
+    def __call__(self) -> bool: ...
+    def armed(self) -> AbstractContextManager[None]: ...
+
+
+class NeverStop:
+    """The :class:`StopSwitch` of a run that only ``stop_after_s`` ends."""
+
+    def __call__(self) -> bool:
+        return False
+
+    def armed(self) -> AbstractContextManager[None]:
+        return nullcontext()
+
+
+def train(config_path: Path, resume: bool = False, progress: bool = True,
+          stop: StopSwitch | None = None) -> TrainSummary:
     """Train as a YAML training config says (see ``training.config.TrainConfig``)."""
     cfg = load_train_config(config_path)
-    return run_training(cfg, resume=resume, progress=progress, config_path=Path(config_path))
+    return run_training(cfg, resume=resume, progress=progress, config_path=Path(config_path),
+                        stop=stop)
 
 
 def lr_at(optim: OptimConfig, iteration: int, epoch: int) -> float:
@@ -154,20 +175,21 @@ def _loader(dataset: torch.utils.data.Dataset, cfg: TrainConfig,
 
 
 def run_training(cfg: TrainConfig, resume: bool = False, progress: bool = True,
-                 config_path: Path | None = None) -> TrainSummary:
+                 config_path: Path | None = None, stop: StopSwitch | None = None) -> TrainSummary:
     """Train from a validated TrainConfig; see the module docstring."""
     torch.set_num_threads(cfg.num_threads)
     with _distributed(cfg.device) as ctx:
-        return _Run(cfg, ctx, resume, progress and ctx.is_main, config_path).run()
+        return _Run(cfg, ctx, resume, progress and ctx.is_main, config_path,
+                    stop or NeverStop()).run()
 
 
 class _Run:
     """One training run (a process of it, under DDP)."""
 
     def __init__(self, cfg: TrainConfig, ctx: DistContext, resume: bool, progress: bool,
-                 config_path: Path | None) -> None:
+                 config_path: Path | None, stop: StopSwitch) -> None:
         self.cfg, self.ctx, self.resume, self.progress = cfg, ctx, resume, progress
-        self.config_path = config_path
+        self.config_path, self.stop = config_path, stop
         self.runtime = cfg.runtime_config()
         self.arch = cfg.arch_config()
         self.out = cfg.output_dir
@@ -218,8 +240,9 @@ class _Run:
             loss_fn = MosLoss(class_w, cfg.loss.ce_weight, cfg.loss.lovasz_weight).to(ctx.device)
             train_frames = [f for s in train_sets for f in s.frames]
             val_frames = [f for s in val_sets for f in s.frames]
-            self._epochs(model, net, opt, loss_fn, state, train_frames, val_frames, bar,
-                         average)
+            with self.stop.armed():
+                self._epochs(model, net, opt, loss_fn, state, train_frames, val_frames, bar,
+                             average)
         model_path = self._export(state, train_sets, val_sets, weights) if ctx.is_main else None
         return TrainSummary(self.out, model_path, state.best_iou, state.best_epoch, state.epoch,
                             state.iteration, state.elapsed_s, self.logbook.csv_path,
@@ -297,7 +320,8 @@ class _Run:
             self._end_epoch(net, scored, opt, state, ctx.sum(epoch_sum), val_iou, lr,
                             None if average is None else average.state_dict())
             if self._out_of_time(state, time.perf_counter()):
-                self._say(f"stopping after {state.elapsed_s:.0f} s (stop_after_s)")
+                why = "asked to stop" if self.stop() else "stop_after_s"
+                self._say(f"stopping after {state.elapsed_s:.0f} s ({why})")
                 break
 
     def _init_weights(self, net: MotionBEVNet, train_frames: list) -> None:
@@ -329,12 +353,11 @@ class _Run:
         return _loader(Subset(dataset, picks.tolist()), cfg)
 
     def _out_of_time(self, state: TrainState, start: float) -> bool:
-        """Whether the training time (this epoch's so far included) passed ``stop_after_s``;
-        rank 0 decides for all ranks."""
+        """Whether the training time (this epoch's so far included) passed ``stop_after_s``, or
+        ``stop`` asks to end; rank 0 decides for all ranks."""
         limit = self.cfg.stop_after_s
-        if limit is None:
-            return False
-        over = float(state.elapsed_s + time.perf_counter() - start > limit)
+        over = float(self.stop() or limit is not None
+                     and state.elapsed_s + time.perf_counter() - start > limit)
         return bool(self.ctx.sum(np.array([over if self.ctx.is_main else 0.0]))[0] > 0)
 
     def _epoch_subset(self, dataset: MosDataset, epoch: int
