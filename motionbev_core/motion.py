@@ -48,9 +48,23 @@ T = TypeVar("T")
 R = TypeVar("R")
 
 
+def time_jump(last_stamp_ns: int | None, stamp_ns: int, max_gap_s: float) -> str | None:
+    """Why the window restarts at ``stamp_ns`` (a stamp going back, as a looping bag's; one
+    repeating the last, as a stopped clock's; a gap above ``max_gap_s``), or None."""
+    if last_stamp_ns is None:
+        return None
+    step = stamp_ns - last_stamp_ns
+    if step < 0:
+        return f"went back by {-step * 1e-9:.3f} s"
+    if step == 0:
+        return "repeated the previous scan's (is the clock running?)"
+    return f"jumped by {step * 1e-9:.3f} s (> max_gap_s {max_gap_s:g} s)" \
+        if step > max_gap_s * 1e9 else None
+
+
 def is_time_jump(last_stamp_ns: int | None, stamp_ns: int, max_gap_s: float) -> bool:
-    """A stamp going back (a looping bag) or a gap above ``max_gap_s``: the window restarts."""
-    return last_stamp_ns is not None and not 0 < stamp_ns - last_stamp_ns <= max_gap_s * 1e9
+    """Whether the window restarts at ``stamp_ns`` (:func:`time_jump`)."""
+    return time_jump(last_stamp_ns, stamp_ns, max_gap_s) is not None
 
 @dataclass
 class MotionOutput:

@@ -32,7 +32,7 @@ from motionbev_core.model.modelfile import (
     with_model_geometry,
 )
 from motionbev_core.model.network import POINT_CHUNK
-from motionbev_core.motion import MotionOutput, MotionWindow, is_time_jump
+from motionbev_core.motion import MotionOutput, MotionWindow, time_jump
 from motionbev_core.motion_kernels import warm_up as warm_up_motion
 from motionbev_core.scan import LABEL_UNKNOWN, Result, Scan, rows_of
 
@@ -290,7 +290,11 @@ class Segmenter:
 
     def is_time_jump(self, stamp_ns: int) -> bool:
         """Would a scan at ``stamp_ns`` restart the window (stamp going back, or a gap)?"""
-        return is_time_jump(self._last_stamp_ns, stamp_ns, self.cfg.motion.max_gap_s)
+        return self.time_jump(stamp_ns) is not None
+
+    def time_jump(self, stamp_ns: int) -> str | None:
+        """Why a scan at ``stamp_ns`` would restart the window (:func:`motion.time_jump`)."""
+        return time_jump(self._last_stamp_ns, stamp_ns, self.cfg.motion.max_gap_s)
 
     def warmup(self, runs: int = 2) -> None:
         """Label a dummy scan so the first real scans are not slow (TorchScript optimises on

@@ -101,7 +101,8 @@ class StreamRunner(Generic[M]):
             return self._skip(EMPTY_SCAN, f"skipped the scan at {_stamp(scan)}: {what}")
         t1 = perf_counter()
         seg = self.segmenter
-        if seg.is_time_jump(scan.stamp_ns):
+        jump = seg.time_jump(scan.stamp_ns)
+        if jump is not None:
             self.poses.reset()  # the Segmenter restarts its window for the same reason
         try:
             scan.pose = self.poses.pose(scan)
@@ -114,8 +115,7 @@ class StreamRunner(Generic[M]):
         restarted = seg.resets != resets
         if restarted:
             self.counts[RESTART] += 1
-            self.report(StreamEvent(RESTART, "scan stamp went back or jumped by more than "
-                                    f"{seg.cfg.motion.max_gap_s} s: motion window restarted, "
+            self.report(StreamEvent(RESTART, f"scan stamp {jump}: motion window restarted, "
                                     f"pose source ({self.poses.name}) reset"))
         return Step(scan, restarted=restarted, pending=pending)
 

@@ -11,6 +11,7 @@ from helpers.scenes import street
 from motionbev_core import stream
 from motionbev_core.config import MotionBEVConfig
 from motionbev_core.errors import CloudFormatError, PoseUnavailable
+from motionbev_core.motion import time_jump
 from motionbev_core.poses.source import GroundTruthPoses
 from motionbev_core.scan import Scan
 from motionbev_core.segmenter import Segmenter
@@ -117,9 +118,17 @@ def test_a_time_jump_restarts_the_window_and_resets_the_pose_source_first():
     assert poses.calls[-2:] == [("reset", None), ("pose", STAMPS[0])]
     assert runner.counts[RESTART] == 1 == runner.segmenter.resets
     assert [e.kind for e in events] == [RESTART]
-    assert "motion window restarted, pose source (scripted) reset" in events[0].text
+    assert events[0].text == (f"scan stamp went back by {(STAMPS[3] - STAMPS[0]) * 1e-9:.3f} s: "
+                              "motion window restarted, pose source (scripted) reset")
     runner.push(5)  # scan 5 follows scan 0's stamp by 0.5 s (< max_gap_s): no restart
     assert runner.counts[RESTART] == 1 and poses.calls.count(("reset", None)) == 1
+
+
+def test_the_restart_says_why():
+    assert time_jump(None, 5, 1.0) is None and time_jump(5, 6, 1.0) is None
+    assert time_jump(10**9, 10**9, 1.0) == "repeated the previous scan's (is the clock running?)"
+    assert time_jump(0, 2 * 10**9, 1.0) == "jumped by 2.000 s (> max_gap_s 1 s)"
+    assert time_jump(0, 10**9, 1.0) is None   # a gap of max_gap_s is allowed
 
 
 def test_a_scan_without_pose_is_skipped_counted_and_logged(caplog):
