@@ -401,13 +401,17 @@ def test_stop_after_s_ends_the_run_early_and_still_exports(street_seq, tmp_path)
     summary = train(cfg_path, progress=False)
     assert summary.epochs == 1 and summary.iterations == 1
     assert summary.model_path.is_file() and summary.best_val_iou is not None
+    summary.model_path.unlink()
+    again = train(cfg_path, resume=True, progress=False)   # past the limit: exports, no training
+    assert (again.epochs, again.iterations) == (1, 1) and again.model_path.is_file()
+    assert again.best_val_iou == summary.best_val_iou
 
 
 def test_a_stop_request_ends_the_run_after_the_current_step_and_still_exports(street_seq,
                                                                                tmp_path):
     asked = []
 
-    class AfterThreeSteps:   # a StopSwitch that turns true at the fourth look (mid-epoch 1)
+    class AfterFourSteps:   # a StopSwitch: true from its fourth look on (one per step)
         def __call__(self):
             asked.append(1)
             return len(asked) > 3
@@ -417,7 +421,7 @@ def test_a_stop_request_ends_the_run_after_the_current_step_and_still_exports(st
 
     cfg_path = tmp_path / "train.yaml"
     cfg_path.write_text(yaml.safe_dump(tiny_config([street_seq], [street_seq], epochs=5)))
-    summary = train(cfg_path, progress=False, stop=AfterThreeSteps())
+    summary = train(cfg_path, progress=False, stop=AfterFourSteps())
     assert summary.epochs == 1 and summary.iterations == 4
     assert summary.model_path.is_file() and summary.last_checkpoint.is_file()
     resumed = train(cfg_path, resume=True, progress=False)   # goes on from there

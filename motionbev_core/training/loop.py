@@ -278,6 +278,9 @@ class _Run:
         model.train()
         for epoch in range(state.epoch, cfg.epochs):
             start = time.perf_counter()
+            if state.epoch and self._out_of_time(state, start):  # resumed past stop_after_s
+                self._say(f"not starting epoch {epoch + 1}: trained {state.elapsed_s:.0f} s")
+                break
             dataset.set_epoch(epoch)
             if cfg.data.frames_per_epoch is not None:
                 loader, sampler = self._epoch_subset(dataset, epoch)
