@@ -32,7 +32,7 @@ from motionbev_core.stamps import stamp_to_ns
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
 FRAMES = 12
-EXPECTED = FRAMES - 7  # delayed mode: the last 7 scans never complete
+EXPECTED = FRAMES  # delayed mode: the last 7 from the node's flush after the stream
 OUTPUTS = ("/motionbev/labeled", "/motionbev/moving", "/motionbev/static")
 
 

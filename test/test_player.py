@@ -214,14 +214,14 @@ def test_live_node_fed_by_play_labels_like_the_offline_bag_tool(tmp_path, tiny_m
         played = _run_cli(domain, "play", str(src), "--topics", f"{CLOUD_TOPIC},{ODOM_TOPIC}",
                           "--wait-for-subscribers", "1", "--rate", "2")
         assert played.returncode == 0, played.stdout + played.stderr
-        n_live = len(frames) - DELAY
-        part.wait_for(lambda: len(part.messages(LABELED)) >= n_live, 60)
+        # the last DELAY come from the node's flush, flush_after_s after the last cloud
+        part.wait_for(lambda: len(part.messages(LABELED)) >= len(frames), 60)
     finally:
         returncode, _, err = stop_node(node)
         part.close()
     assert returncode == 0, err
     live = _labels_by_stamp(part.messages(LABELED))
-    assert sorted(live) == sorted(expected)[:n_live]  # the last 7 never complete live
+    assert sorted(live) == sorted(expected)   # the flushed ones too, as the bag tool's flush
     for stamp, label in live.items():
         np.testing.assert_array_equal(label, expected[stamp], err_msg=f"stamp {stamp}")
     assert any((label == 1).any() for label in live.values())  # not trivially all static

@@ -6,13 +6,15 @@
    is dropped) — it loads its model while steps 1-2 run;
 4. record the node's ``/motionbev/labeled|moving|static`` with :class:`BagRecorder`;
 5. play the bag with :class:`BagPlayer` once the node subscribes;
-6. wait for every expected output (delayed mode: the last 7 scans never complete), then stop
-   the node (SIGINT) and close the recording;
+6. wait for every scan's outputs (delayed mode: the last 7, which no later scan completes, come
+   from the node's flush ``flush_after_s`` after the last cloud), then stop the node (SIGINT)
+   and close the recording;
 7. score the returned frames against the simulator's labels and draw one of them.
 
 Every ROS participant (this process and the node) uses :func:`ros_env.loopback_env`. Latency is
 measured from publishing the scan that completes a frame (in delayed mode the scan 7 frames
-later) to receiving its labeled cloud; it includes moving ~3 MB clouds through DDS both ways.
+later; the flushed ones are left out) to receiving its labeled cloud; it includes moving ~3 MB
+clouds through DDS both ways.
 """
 
 from __future__ import annotations
@@ -93,6 +95,7 @@ class DemoSummary:
     domain_id: int
     frames_in: int = 0
     frames_expected: int = 0
+    delay_frames: int = 0
     frames_out: int = 0
     output_messages: dict[str, int] = field(default_factory=dict)
     points: int = 0
@@ -194,7 +197,7 @@ def run_demo(opts: DemoOptions = DemoOptions(), say: Say = print) -> DemoSummary
     model = resolve_model(opts.model, opts.mode)
     summary = _prepare_out(opts)
     summary.model = str(model)
-    summary.frames_expected = opts.frames - delay
+    summary.frames_expected, summary.delay_frames = opts.frames, delay
     env = loopback_env(apply=True)  # before rclpy is imported in this process
     summary.domain_id = int(env["ROS_DOMAIN_ID"])
     from motionbev_ros.tools.player import stop_on_signals
@@ -276,7 +279,7 @@ def _live_run(opts: DemoOptions, summary: DemoSummary, node: _NodeProcess,
                 summary.step_s["play + segment"] = time.monotonic() - t1
         finally:
             player.close()
-    delay = summary.frames_in - summary.frames_expected
+    delay = summary.delay_frames
     stamps = sorted(received)
     summary.latency_ms = [(received[s] - published[i + delay]) * 1e3
                           for i, s in enumerate(stamps) if i + delay < len(published)]
