@@ -6,8 +6,8 @@
    is dropped) — it loads its model while steps 1-2 run;
 4. record the node's ``/motionbev/labeled|moving|static`` with :class:`BagRecorder`;
 5. play the bag with :class:`BagPlayer` once the node subscribes;
-6. wait for every scan's outputs (delayed mode: the last 7, which no later scan completes, come
-   from the node's flush ``flush_after_s`` after the last cloud), then stop the node (SIGINT)
+6. wait for every scan's outputs (delayed mode: the node's flush labels the last 7, which no
+   later scan completes, ``flush_after_s`` after the last cloud), then stop the node (SIGINT)
    and close the recording;
 7. score the returned frames against the simulator's labels and draw one of them.
 
