@@ -17,7 +17,7 @@ import time
 import numpy as np
 
 from motionbev_core.config import load_preset
-from motionbev_core.motion import is_time_jump
+from motionbev_core.motion import MotionOutput, time_jump
 from motionbev_core.poses.source import GroundTruthPoses
 from motionbev_core.scan import Result, Scan
 from motionbev_core.sim.sequence import simulate_sequence
@@ -32,16 +32,23 @@ class FiniteOnlySegmenter:
         self.resets = 0
         self._last: int | None = None
 
-    def is_time_jump(self, stamp_ns: int) -> bool:
-        return is_time_jump(self._last, stamp_ns, self.cfg.motion.max_gap_s)
+    def time_jump(self, stamp_ns: int) -> str | None:
+        return time_jump(self._last, stamp_ns, self.cfg.motion.max_gap_s)
 
-    def push(self, scan: Scan) -> list[Result]:
-        self.resets += int(self.is_time_jump(scan.stamp_ns))
+    def prepare(self, scan: Scan) -> list[MotionOutput]:
+        self.resets += int(self.time_jump(scan.stamp_ns) is not None)
         self._last = scan.stamp_ns
         scan.finite.any()
         return []
 
-    def flush(self) -> list[Result]:
+    def infer(self, outputs: list[MotionOutput],
+              stale_before_ns: int | None = None) -> list[Result]:
+        return []
+
+    def push(self, scan: Scan) -> list[Result]:
+        return self.infer(self.prepare(scan))
+
+    def prepare_flush(self) -> list[MotionOutput]:
         return []
 
 

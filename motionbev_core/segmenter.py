@@ -242,7 +242,7 @@ class Segmenter:
         (they share no state), each from one thread at a time."""
         if scan.pose is None:
             raise PoseError(f"scan at stamp {scan.stamp_ns} ns has no pose")
-        jump = self.is_time_jump(scan.stamp_ns)
+        jump = self.time_jump(scan.stamp_ns) is not None
         outputs = self.prepare_flush() if jump else []
         self.resets += int(jump)
         self._last_stamp_ns = scan.stamp_ns
@@ -288,12 +288,9 @@ class Segmenter:
         """Time jump or pose loss: finish the pending scans, then start a fresh window."""
         return self.flush(stale_before_ns)
 
-    def is_time_jump(self, stamp_ns: int) -> bool:
-        """Would a scan at ``stamp_ns`` restart the window (stamp going back, or a gap)?"""
-        return self.time_jump(stamp_ns) is not None
-
     def time_jump(self, stamp_ns: int) -> str | None:
-        """Why a scan at ``stamp_ns`` would restart the window (:func:`motion.time_jump`)."""
+        """Why a scan at ``stamp_ns`` would restart the window (a stamp going back or repeating,
+        a gap: :func:`motion.time_jump`), or None."""
         return time_jump(self._last_stamp_ns, stamp_ns, self.cfg.motion.max_gap_s)
 
     def warmup(self, runs: int = 2) -> None:

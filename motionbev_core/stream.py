@@ -7,7 +7,7 @@ The node, the bag tool and the KITTI tool each feed their own inputs to one
   the same scan, in front of the Segmenter's stages;
 - skips a scan that cannot be decoded, has no valid point or has no pose, counts it and reports
   it (one line) instead of failing the stream;
-- restarts on a time jump (:func:`motionbev_core.motion.is_time_jump`: a stamp going back or
+- restarts on a time jump (:func:`motionbev_core.motion.time_jump`: a stamp going back or
   a gap above ``motion.max_gap_s``): the Segmenter finishes and restarts its window and the pose
   source is reset before it poses the new scan (KISS-ICP starts a new map).
 
