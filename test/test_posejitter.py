@@ -70,7 +70,9 @@ def test_a_copy_links_scans_and_labels_and_only_the_poses_differ(tmp_path, capsy
         np.testing.assert_array_equal(fa.labels, fb.labels)
     assert not np.allclose(a.poses[1:], b.poses[1:])
     np.testing.assert_allclose(a.poses[0], b.poses[0], atol=1e-9)
+    (tmp_path / "src" / "manifest.json").write_text('{"00": {"family": "cruise"}}')
     main([str(tmp_path / "src"), str(tmp_path / "out"), "--seed", "2"])
+    assert (tmp_path / "out" / "manifest.json").read_text() == '{"00": {"family": "cruise"}}'
     first = (tmp_path / "out" / "sequences" / "00" / "poses.txt").read_text()
     main([str(tmp_path / "src"), str(tmp_path / "out"), "--seed", "2"])   # kept, not redone
     assert (tmp_path / "out" / "sequences" / "00" / "poses.txt").read_text() == first

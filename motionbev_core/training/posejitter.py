@@ -17,7 +17,8 @@ a straight drive is seen slightly askew, a turn about a tilted axis.
 Run: ``python -m motionbev_core.training.posejitter SRC_SPLIT OUT_SPLIT [--seed S]
 [--extrinsic-deg A] [--extrinsic-m T] [--no-odometry]``; a split is a folder with
 ``sequences/NN``; sequence NN's noise is seeded by (S, NN), and existing copies are kept, so a
-rerun only adds the new sequences.
+rerun only adds the new sequences. The source split's ``manifest.json`` (the scenario family and
+sensor of each sequence, which the held-out evaluation slices by) is linked into the copy.
 """
 
 from __future__ import annotations
@@ -37,6 +38,8 @@ from motionbev_core.io.semantickitti import (
     write_poses_file,
 )
 from motionbev_core.transforms import pose_from_xyzrpy
+
+MANIFEST = "manifest.json"
 
 LINKED = ("velodyne", "labels", "calib.txt", "times.txt", "poses_gt.txt")
 
@@ -117,6 +120,9 @@ def main(argv: list[str] | None = None) -> None:
     jitter = PoseJitter(**odometry, extrinsic_deg=args.extrinsic_deg,
                         extrinsic_m=args.extrinsic_m)
     (args.out / "sequences").mkdir(parents=True, exist_ok=True)
+    manifest = args.src / MANIFEST
+    if manifest.exists() and not (args.out / MANIFEST).exists():
+        (args.out / MANIFEST).symlink_to(manifest.resolve())
     seqs = sorted(p for p in (args.src / "sequences").iterdir() if not p.name.startswith("."))
     for seq in seqs:
         dst = args.out / "sequences" / seq.name
