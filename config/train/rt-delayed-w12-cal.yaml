@@ -5,7 +5,9 @@
 # sequences 00-19), made with
 #   python -m motionbev_core.training.posejitter out/sim2/train2 out/sim2/train2-cal3 --seed 41 --extrinsic-deg 3 --extrinsic-m 0.05
 #   python -m motionbev_core.training.posejitter out/sim2/train4 out/sim2/train4-cal6 --seed 43 --extrinsic-deg 6 --extrinsic-m 0.10
-# Weights averaged every 10 steps from epoch 40 (validation and the export use the average).
+# Weights averaged every 10 steps from epoch 40 (validation and the export use the average; the
+# best epoch that was exported came before it: 21 delayed, 37 no-delay).
+# Shipped as motionbev-rt-delayed.pt (session 12; see models/README.md).
 #   motionbev train config/train/rt-delayed-w12-cal.yaml   (add --resume to continue)
 # Relative paths are relative to this file.
 data:
