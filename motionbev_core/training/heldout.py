@@ -39,6 +39,7 @@ from motionbev_core.sim.classes import (
     PERSON,
     TRUCK,
 )
+from motionbev_core.training.simdata import MANIFEST
 
 BANDS = ((0.0, 10.0), (10.0, 20.0), (20.0, 30.0), (30.0, 50.0), (50.0, np.inf))
 GROUPS = {"car": (CAR,), "large": (BUS, TRUCK), "two-wheeler": (BICYCLIST, MOTORCYCLIST),
@@ -156,7 +157,7 @@ def main(argv: list[str] | None = None) -> None:
         parser.error(f"expected NAME=VALUE, got {bad[0]!r}")
     models = dict(m.split("=", 1) for m in args.model)
     gate = {k: yaml.safe_load(v) for k, v in (g.split("=", 1) for g in args.gate)}
-    manifest = json.loads((args.manifest or args.split / "manifest.json").read_text())
+    manifest = json.loads((args.manifest or args.split / MANIFEST).read_text())
     if args.sequences:
         manifest = [e for e in manifest if e["name"] in args.sequences]
     tallies: dict[str, Tally] = defaultdict(Tally)

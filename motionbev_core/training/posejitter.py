@@ -24,6 +24,7 @@ sensor of each sequence, which the held-out evaluation slices by) is linked into
 from __future__ import annotations
 
 import argparse
+import os
 import shutil
 import zlib
 from dataclasses import dataclass
@@ -37,9 +38,8 @@ from motionbev_core.io.semantickitti import (
     read_poses_file,
     write_poses_file,
 )
+from motionbev_core.training.simdata import MANIFEST
 from motionbev_core.transforms import pose_from_xyzrpy
-
-MANIFEST = "manifest.json"
 
 LINKED = ("velodyne", "labels", "calib.txt", "times.txt", "poses_gt.txt")
 
@@ -121,7 +121,7 @@ def main(argv: list[str] | None = None) -> None:
                         extrinsic_m=args.extrinsic_m)
     (args.out / "sequences").mkdir(parents=True, exist_ok=True)
     manifest = args.src / MANIFEST
-    if manifest.exists() and not (args.out / MANIFEST).exists():
+    if manifest.exists() and not os.path.lexists(args.out / MANIFEST):
         (args.out / MANIFEST).symlink_to(manifest.resolve())
     seqs = sorted(p for p in (args.src / "sequences").iterdir() if not p.name.startswith("."))
     for seq in seqs:

@@ -27,6 +27,8 @@ from motionbev_core.sim.scene import SCENARIOS, build_scenario
 from motionbev_core.sim.sensors import SENSORS, SWEEP_PERIOD_S
 from motionbev_core.sim.sequence import POSE_SOURCES, sequence_seed, write_simulated_sequence
 
+MANIFEST = "manifest.json"  # per split: each sequence's family, sensor, seed and frames
+
 
 def _allot(weights: dict[str, float], n: int, rng: np.random.Generator) -> list[str]:
     """``n`` names in proportion to ``weights`` (largest remainders), in a shuffled order."""
@@ -75,7 +77,7 @@ def write_split(out: Path, split: str, spec: dict[str, Any], pose_source: str,
               f"{time.perf_counter() - t0:.0f} s", flush=True)
     for e in entries:
         e["style"] = build_scenario(e["frames"] * SWEEP_PERIOD_S, e["seed"], e["family"]).style
-    (out / split / "manifest.json").write_text(json.dumps(entries, indent=1))
+    (out / split / MANIFEST).write_text(json.dumps(entries, indent=1))
 
 
 def main(argv: list[str] | None = None) -> None:
