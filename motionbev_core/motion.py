@@ -73,6 +73,7 @@ class MotionOutput:
     token: Any              # the token given to push() with this scan
     channels: np.ndarray    # float32 [M, C], C = MotionConfig.channels
     filled: int = 0         # channels computed (the rest stayed zero: too few scans so far)
+    complete: bool = False  # every channel came from a full window of N scans
 
 
 class ImageGeometry(Protocol):
@@ -173,15 +174,18 @@ class _Frame:
     pose: np.ndarray
     channels: np.ndarray    # float32 [C, M] (channel-major), one row per window that passes
     filled: int = 0         # rows computed so far
+    complete: bool = False  # no_delay / causal: its channels came from full windows only
 
-    def output(self) -> MotionOutput:
-        """The channels as the [M, C] rows of MotionOutput."""
+    def output(self, delayed: bool) -> MotionOutput:
+        """The channels as the [M, C] rows of MotionOutput (``delayed``: complete once every
+        row is computed, as that mode only computes full windows)."""
         c, m = self.channels.shape
+        complete = self.filled == c if delayed else self.complete
         if c == 1:
-            return MotionOutput(self.token, self.channels.reshape(m, 1), self.filled)
+            return MotionOutput(self.token, self.channels.reshape(m, 1), self.filled, complete)
         rows = np.empty((m, c), dtype=np.float32)
         point_major_into(self.channels, rows)
-        return MotionOutput(self.token, rows, self.filled)
+        return MotionOutput(self.token, rows, self.filled, complete)
 
 
 class MotionWindow:
@@ -193,6 +197,9 @@ class MotionWindow:
     it compares the newest min(n_last, held - 1) scans with the older ones (zeros for the
     first scan only). ``causal``: push() returns this scan's N channels at once, from the last
     windows' images (``motion_causal``; start-up windows as in no_delay, so channel 0 is D0).
+    An output is ``complete`` when all its channels come from full windows: delayed needs N - 1
+    scans before and after it (2N - 1 in a row), no_delay N - 1 before, causal
+    N - 2 + max(n_last, n_prev) before (10 with the defaults).
 
     ``threads`` 2 or more: the older and the newer half of each window (transform, keys, height
     span) and the channel gathers run on two threads; the compiled loops and numpy release the
@@ -224,6 +231,10 @@ class MotionWindow:
         self._no_bounds = np.empty((geo.num_cells + 1, 2), dtype=np.float32)
         self._no_bounds[:, 0], self._no_bounds[:, 1] = -np.inf, np.inf
         self._frames: deque[_Frame] = deque()
+        # full windows (N scans) computed in a row since the start or the last reset, and how
+        # many a no_delay / causal scan's channels span (delayed: see _Frame.output)
+        self._full_windows = 0
+        self._span = max(motion.n_last, motion.n_prev) if self._causal is not None else 1
         self._pool: ThreadPoolExecutor | None = None
         if threads > 1:
             self._pool = ThreadPoolExecutor(2, thread_name_prefix="motionbev-motion")
@@ -248,18 +259,21 @@ class MotionWindow:
         held = len(self._frames)
         if held == self.cfg.window:
             self._update(self.cfg.n_prev)
+            self._full_windows += 1
+            frame.complete = self._full_windows >= self._span
             oldest = self._frames.popleft()
             if self._delayed:
-                return [oldest.output()]
+                return [oldest.output(delayed=True)]
         elif held >= 2 and not self._delayed:
             # start-up: the window of the scans held so far (newest up to n_last vs the older)
             self._update(max(1, held - self.cfg.n_last))
-        return [] if self._delayed else [frame.output()]
+        return [] if self._delayed else [frame.output(delayed=False)]
 
     def flush(self) -> list[MotionOutput]:
         """End of sequence: every pending scan (with the channels it has), then empty."""
-        out = [f.output() for f in self._frames] if self._delayed else []
+        out = [f.output(delayed=True) for f in self._frames] if self._delayed else []
         self._frames.clear()
+        self._full_windows = 0
         if self._causal is not None:
             self._causal.clear()
         return out

@@ -84,6 +84,9 @@ class Result:
     moving_prob: np.ndarray
     timings_ms: dict[str, float] = field(default_factory=dict)
     motion_bev: np.ndarray | None = None  # float32 [rho_bins, phi_bins] max motion, on request
+    # every motion channel came from a full window of N scans (False near the start and, in
+    # delayed mode, the end of a stream or a reset: MotionWindow)
+    motion_complete: bool = False
 
 
 

@@ -277,7 +277,7 @@ class Segmenter:
             if stale_before_ns is not None and out.token.scan.stamp_ns < stale_before_ns:
                 self.dropped_stale += 1
             else:
-                results.append(self._infer(out.token, out.channels, out.filled))
+                results.append(self._infer(out.token, out.channels, out.filled, out.complete))
         return results
 
     def flush(self, stale_before_ns: int | None = None) -> list[Result]:
@@ -310,7 +310,7 @@ class Segmenter:
         for _ in range(runs):
             pending = _Pending(scan, sel, sel, proj)
             self._encode(pending)
-            self._infer(pending, channels, channels.shape[1])
+            self._infer(pending, channels, channels.shape[1], True)
 
     def _encode(self, pending: _Pending) -> None:
         """The staged predictor's motion-free stage of a scan (``timings_ms['encode']``)."""
@@ -331,8 +331,10 @@ class Segmenter:
             out.token.timings_ms["features"] = features_ms
         return outputs
 
-    def _infer(self, pending: _Pending, channels: np.ndarray, filled: int) -> Result:
-        """Label one scan; ``filled``: how many of its motion channels were computed."""
+    def _infer(self, pending: _Pending, channels: np.ndarray, filled: int,
+               complete: bool) -> Result:
+        """Label one scan; ``filled``: how many of its motion channels were computed;
+        ``complete``: all of them from full windows."""
         t0 = time.perf_counter()
         scan, proj, point_idx = pending.scan, pending.proj, pending.point_idx
         label = np.full(len(scan), LABEL_UNKNOWN, dtype=np.uint8)
@@ -358,7 +360,7 @@ class Segmenter:
         timings["total"] = sum(timings.values())
         image = self._motion_image(proj, in_grid) if self.motion_bev else None
         return Result(scan=scan, label=label, moving_prob=moving_prob, timings_ms=timings,
-                      motion_bev=image)
+                      motion_bev=image, motion_complete=complete)
 
     def _motion_image(self, proj: PolarProjection, channels: np.ndarray) -> np.ndarray:
         """Max motion channel per BEV column of the network grid (what the motion encoder sees,

@@ -20,7 +20,7 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 
 COUNTERS = ("frames_in", "frames_out", "dropped_queue", "dropped_stale", "pose_failures",
             "bad_messages", "empty_scans", "bad_odometry", "bad_intensity", "window_resets",
-            "gate_rejected", "flushed", "errors")
+            "gate_rejected", "flushed", "partial_windows", "errors")
 # Counters whose increase within a period makes the status WARN / ERROR.
 WARN_COUNTERS = ("dropped_queue", "dropped_stale", "pose_failures", "bad_messages", "empty_scans",
                  "bad_odometry", "bad_intensity", "window_resets")

@@ -391,6 +391,8 @@ class MotionBEVNode(Node):
         if self._bev_pub is not None and result.motion_bev is not None:
             self._bev_pub.publish(motion_image_msg(result.motion_bev, scan.header))
         timings = {**result.timings_ms, "publish": (time.perf_counter() - t0) * 1e3}
+        if not result.motion_complete:   # start-up, a restart or (delayed) a flush: fewer channels
+            self.stats.count("partial_windows")
         self.stats.record_output(timings, (time.monotonic() - received) * 1e3,
                                  (newest_stamp_ns - scan.stamp_ns) * 1e-9)
         self._published_stamp_ns = scan.stamp_ns

@@ -126,6 +126,7 @@ def test_every_input_message_is_copied(segmented):
 def test_one_labeled_moving_static_per_scan(segmented, frames):
     kind, src, out, summary = segmented
     assert (summary.frames_in, summary.frames_out) == (N_FRAMES, N_FRAMES)
+    assert summary.partial_windows == N_FRAMES   # all 8 delayed channels need 15 scans in a row
     assert summary.dropped_no_pose == summary.failed == 0
     assert summary.kind == {"mcap": "rosbag2", "sqlite3": "rosbag2", "ros1": "rosbag1",
                             "mcap-ros1": "mcap-ros1"}[kind]

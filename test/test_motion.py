@@ -364,6 +364,22 @@ def test_outputs_say_how_many_channels_were_computed(mode):
         assert filled[0] == 0 and filled[-1] == 8 and filled == sorted(filled)
 
 
+@pytest.mark.parametrize(("mode", "first"), [("delayed", 7), ("no_delay", 7), ("causal", 10)])
+def test_outputs_say_whether_their_windows_were_all_full(mode, first):
+    """Complete from the first scan whose channels all come from full 8-scan windows; in
+    delayed mode also up to the last scan with 7 newer ones; a reset starts afresh."""
+    rng = np.random.default_rng(4)
+    frames = [(rng.uniform(-20, 20, (300, 3)), yaw_pose(0.5 * k, 0.0, 0.0)) for k in range(17)]
+    window = MotionWindow(MotionConfig(mode=mode), GridConfig())
+    outs = []
+    for _ in range(2):   # the same stream twice, with a reset in between
+        outs = [o for xyz, pose in frames for o in window.push(xyz, pose)] + window.reset()
+        last = 16 - 7 if mode == "delayed" else 16
+        assert [o.complete for o in outs] == [first <= t <= last for t in range(17)]
+        if mode != "no_delay":
+            assert all(o.filled == 8 for o in outs if o.complete)
+
+
 def test_a_motion_image_beyond_int32_keys_is_refused() -> None:
     grid = GridConfig(rho_bins=50_000, phi_bins=50_000)
     with pytest.raises(ConfigError, match="int32"):

@@ -158,6 +158,7 @@ def test_delayed_diagnostics(delayed_run):
     for counter in ("dropped_queue", "pose_failures", "bad_messages", "empty_scans", "errors"):
         assert diag[counter] == "0", counter
     assert diag["flushed"] == str(DELAY) and diag["window_fill"] == "0"
+    assert diag["partial_windows"] == str(K)   # a full-window scan needs 2 * DELAY + 1 in a row
     assert diag["device"] == "cpu" and diag["model"] == "test-tiny" and diag["mode"] == "delayed"
     # the period's mean: 0.7 s for a scan completed by a later one, 0.6 .. 0 for the flushed
     assert 0.0 <= float(diag["stamp_lag_s"]) <= 0.7 + 1e-6

@@ -180,6 +180,8 @@ def test_a_stream_that_stops_is_flushed(models, pipeline):
     labeled, totals = _run(params, seq.clouds, wait_for=9, timeout=30.0)
     assert [stamp_to_ns(m.header.stamp) for m in labeled] == seq.stamps
     assert totals["flushed"] == 7 and totals["frames_out"] == 9 and totals["errors"] == 0
+    # no scan of 9 has the 7 before and the 7 after it that all 8 channels need
+    assert totals["partial_windows"] == 9
 
 
 def test_double_sigint_exits_cleanly(models):

@@ -41,6 +41,18 @@ def test_baseline_finds_the_moving_box_and_draws_the_last_labelled_scan(street_r
     row = res.row()
     assert row["frames"] == 12 and row["IoU %"] == round(100 * res.iou, 2)
     assert row["window fills"] == "yes"
+    # delayed: a scan needs 7 scans before and 7 after it for all 8 channels (15 in a row)
+    assert row["complete windows"] == "0 of 12" and row["moving/frame complete"] == ""
+
+
+def test_the_table_counts_the_scans_whose_motion_window_was_full(street_recording):
+    rec, poses = street_recording
+    cfg = load_preset("hdl64").with_overrides(motion={"mode": "no_delay"})
+    res = check(rec, poses, baseline_candidate(cfg), rec.labels)
+    assert res.complete == [i >= 7 for i in range(12)]
+    row = res.row()
+    assert row["complete windows"] == "5 of 12"
+    assert row["moving/frame complete"] == round(float(np.mean(res.moving[7:])), 1)
 
 
 def test_labels_from_folder_fills_only_the_scans_that_have_a_file(street_recording,

@@ -129,6 +129,7 @@ def _print_bag_summary(s: BagSummary) -> None:
         ("model", f"{s.model} ({s.mode})"),
         ("frames read", str(s.frames_in)),
         ("frames labelled", str(s.frames_out)),
+        ("of them with partial motion windows", str(s.partial_windows)),
         ("dropped: no pose", str(s.dropped_no_pose)),
         ("failed: bad cloud", str(s.failed)),
         ("points", str(s.points)),

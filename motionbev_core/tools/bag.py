@@ -91,6 +91,7 @@ class BagSummary:
     segmenter_resets: int = 0
     bad_intensity: int = 0   # points with a NaN / Inf intensity (fed to the network as 0)
     gate_rejected: int = 0   # points the motion-evidence gate turned from moving to static
+    partial_windows: int = 0  # frames labelled with channels from partial windows (Result)
     replaced_topics: tuple[str, ...] = ()  # input topics named like our outputs: not copied
     wall_s: float = 0.0
     stage_ms: dict[str, list[float]] = field(default_factory=dict)
@@ -392,6 +393,7 @@ class _Run:
             summary.add_time("encode", (t1 - t0) * 1e3)
             summary.add_time("write", (t2 - t1) * 1e3)
             summary.frames_out += 1
+            summary.partial_windows += not result.motion_complete
             summary.points += len(result.label)
             summary.moving += int(np.count_nonzero(result.label == LABEL_MOVING))
             summary.unknown += int(np.count_nonzero(result.label == LABEL_UNKNOWN))

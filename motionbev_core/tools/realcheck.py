@@ -4,7 +4,8 @@ Poses come from KISS-ICP run on the recording's own scans (deskewed with per-poi
 the sensor gives them), the node's ``pose_source: kiss_icp``. Each model runs under the
 configuration embedded in its file, so every recording runs whatever the sensor (a model trained
 on one preset's grid sees the others through that grid). For each recording and model it
-reports the predicted moving points per frame and, where labels exist, the moving IoU
+reports the predicted moving points per frame (also over the scans whose motion channels all
+came from full windows: ``Result.motion_complete``) and, where labels exist, the moving IoU
 (semantic-kitti-api convention), and draws one bird's-eye picture.
 
 These recordings are the check: never train or select models on them.
@@ -102,6 +103,7 @@ class CheckResult:
     labelled_frames: int = 0
     confusion: MosConfusion = field(default_factory=MosConfusion)
     picture: Path | None = None
+    complete: list[bool] = field(default_factory=list)  # per frame: all channels from full windows
 
     @property
     def iou(self) -> float | None:
@@ -123,7 +125,11 @@ class CheckResult:
                 f"no ({len(self.moving)} < {self.window} scans: motion all zero)",
                 "points/frame": round(float(np.mean(self.points))),
                 "moving/frame": round(float(np.mean(self.moving)), 1),
-                "moving max": int(max(self.moving)), "labelled": self.labelled_frames,
+                "moving max": int(max(self.moving)),
+                "complete windows": f"{sum(self.complete)} of {len(self.complete)}",
+                "moving/frame complete": "" if not any(self.complete) else round(float(
+                    np.mean(np.array(self.moving)[np.array(self.complete)])), 1),
+                "labelled": self.labelled_frames,
                 "TP FP FN": "" if counts is None else " ".join(map(str, counts)),
                 "IoU %": "" if iou is None or np.isnan(iou) else round(100 * iou, 2),
                 "picture": "" if self.picture is None else str(self.picture)}
@@ -152,6 +158,7 @@ def check(rec: Recording, poses: list[np.ndarray], candidate: Candidate,
         if result is None:    # skipped by the stream runner (no valid point), and reported
             continue
         res.moving.append(int((result.label == LABEL_MOVING).sum()))
+        res.complete.append(result.motion_complete)
         res.points.append(int(scan.finite.sum()))
         frame_labels = labels[i]
         if frame_labels is not None:
