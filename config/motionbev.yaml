@@ -35,6 +35,7 @@
     model_path: ""                  # TorchScript model file; "" = bundled default for the mode
     device: cpu                     # cpu | cuda | auto                              (model.device)
     precision: float32              # float32 | bfloat16 (autocast; for CPUs with native bf16) (model.precision)
+    moving_threshold: 0.0           # moving probability cut; 0 = the model file's own (model.threshold)
     evidence_gate: true             # moving clusters need motion residual (gate.enabled)
     gate_min_share: 0.35            # of their cells near a residual         (gate.min_share)
     num_threads: 1                  # torch threads; 1 with pipeline on 2 cores, else the free cores (model.num_threads)

@@ -149,10 +149,15 @@ class ModelConfig(_Strict):
     device: Device = "cpu"
     num_threads: int = 2
     precision: Precision = "float32"
+    # moving probability above which a point is labelled moving; None: the model file's own
+    # (``modelfile.set_threshold``; 0.5, the argmax, for a file that has none)
+    threshold: float | None = None
 
     @model_validator(mode="after")
     def _check(self) -> ModelConfig:
         _require(self.num_threads >= 1, "model.num_threads", "must be >= 1")
+        _require(self.threshold is None or 0.0 < self.threshold < 1.0, "model.threshold",
+                 "must lie strictly between 0 and 1")
         return self
 
 

@@ -9,6 +9,7 @@ geometric baseline (``baseline.BaselinePredictor``).
 
 from __future__ import annotations
 
+import math
 import time
 from collections import deque
 from dataclasses import dataclass, field
@@ -112,6 +113,10 @@ class NetworkPredictor:
         self._dev = torch.device(self.device)
         self._staged = self.device == "cpu" and hasattr(self.model.module, "column_logits")
         self._bf16 = cfg.model.precision == "bfloat16"
+        self.threshold = self.model.threshold if cfg.model.threshold is None \
+            else cfg.model.threshold
+        # moving iff sigmoid(margin) > threshold, i.e. margin > logit(threshold)
+        self._margin_cut = math.log(self.threshold / (1.0 - self.threshold))
         rho, phi, _ = self.model.arch.grid_size
         self._cells = rho * phi
         self._point_dim = self.model.arch.pointnet_dims[-1]
@@ -147,7 +152,7 @@ class NetworkPredictor:
                     torch.from_numpy(encoded.columns), 1).float().numpy()
                 margin = torch.from_numpy(point_margins(head, encoded.inverse, proj.index[:, 2]))
             prob = torch.sigmoid(margin)          # = softmax(logits)[:, 1]
-            pred = (margin > 0).to(torch.uint8)   # = argmax, a tie going to static
+            pred = (margin > self._margin_cut).to(torch.uint8)  # 0.5: argmax, ties static
         return pred.cpu().numpy(), prob.cpu().numpy()
 
     def _precision(self) -> torch.autocast:

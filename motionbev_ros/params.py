@@ -30,6 +30,8 @@ from motionbev_core.transforms import pose_from_xyzrpy
 
 # The config field that sensor_preset names: it selects the preset, it is not an override.
 PRESET_FIELD = "sensor.name"
+# Parameter values that leave a config field at None (the model's own choice).
+_UNSET: dict[str, object] = {"model.path": "", "model.threshold": 0.0}
 
 
 def schema_field(path: str) -> Any:
@@ -119,6 +121,10 @@ class NodeParams:
         "reference architecture on CPUs with native bf16; measured slower for the width-6 rt "
         "files, faster for the width-12 delayed one; labels may differ near the decision "
         "boundary)")
+    moving_threshold: float = _param(
+        0.0, "moving probability above which a point is labelled moving; 0: the model file's own "
+        "(chosen on validation data; 0.5, the argmax, for files without one)",
+        config="model.threshold", bounds=(0.0, 1.0))
     num_threads: int = _param(
         1, "torch CPU threads of the network (and, at 2 or more, the motion features' two "
         "threads): with pipeline each of the two worker threads keeps a core busy, so 1 on a "
@@ -262,7 +268,7 @@ def build_config(params: NodeParams) -> MotionBEVConfig:
             continue
         section, key = path.split(".")
         value = getattr(params, name)
-        data[section][key] = None if (value == "" and path == "model.path") else value
+        data[section][key] = None if _UNSET.get(path, object()) == value else value
     return from_dict(data)
 
 

@@ -53,6 +53,13 @@ def test_upgrade_model_writes_the_same_weights(model, tmp_path):
                                                  new.module.state_dict().values(), strict=True))
 
 
+def test_set_threshold_writes_the_cut_into_the_file(model, tmp_path):
+    out = invoke("set-threshold", model, "0.42", tmp_path / "cut.pt", "--note", "val sweep")
+    assert "threshold 0.42" in out
+    loaded = load_model(tmp_path / "cut.pt")
+    assert loaded.threshold == 0.42 and loaded.provenance["threshold_note"] == "val sweep"
+
+
 def test_simulate_writes_a_labelled_sequence(sim):
     seq = KittiSequence(sim)
     assert len(seq) == 10 and seq.has_labels
@@ -147,6 +154,7 @@ def test_features_draws_a_picture(sim, tmp_path):
     ("kitti", "/nonexistent/seq", "--out", "/tmp/x"),
     ("import-checkpoint", "/nonexistent.pt", "/tmp/out.pt"),
     ("upgrade-model", "/nonexistent.pt", "/tmp/out.pt"),
+    ("set-threshold", "/nonexistent.pt", "0.4", "/tmp/out.pt"),
     ("kitti", "/tmp", "--out", "/tmp/x", "--preset", "hdl64", "--config", "/tmp/c.yaml"),
 ])
 def test_errors_are_one_line_exit_2(args):

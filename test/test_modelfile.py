@@ -12,7 +12,7 @@ import torch
 from helpers.models import TINY, random_inputs, random_net
 
 from motionbev_core.config import MotionBEVConfig
-from motionbev_core.errors import ModelConfigError
+from motionbev_core.errors import ConfigError, ModelConfigError
 from motionbev_core.grid import PolarGrid
 from motionbev_core.model.fold import fold_batchnorm
 from motionbev_core.model.modelfile import (
@@ -23,6 +23,7 @@ from motionbev_core.model.modelfile import (
     import_checkpoint_to_model,
     load_model,
     rescript_model,
+    set_threshold,
     sha256_of,
     with_model_geometry,
 )
@@ -231,3 +232,38 @@ def test_a_file_without_the_split_runs_its_whole_forward(exported, tmp_path):
     assert staged.encode(proj) is not None and whole.encode(proj) is None
     for a, b in zip(staged.predict(proj, channels), whole.predict(proj, channels), strict=True):
         np.testing.assert_array_equal(a, b)
+
+
+def test_set_threshold_changes_only_the_cut_and_the_config_can_override_it(exported, tmp_path):
+    """The file's threshold is the default cut on the moving probability; model.threshold
+    overrides it; the network, config and probabilities stay the same."""
+    _, path = exported
+    assert load_model(path).threshold == 0.5
+    out = set_threshold(path, tmp_path / "cut.pt", 0.3, note="unit test")
+    old, new = load_model(path), load_model(out)
+    assert new.threshold == 0.3 and (new.arch, new.cfg) == (old.arch, old.cfg)
+    assert new.provenance == {**PROVENANCE, "threshold_note": "unit test"}
+    assert load_model(rescript_model(out, tmp_path / "again.pt")).threshold == 0.3
+    cfg = config_for_arch(TINY, DELAYED)
+    rng = np.random.default_rng(2)
+    xyz = np.column_stack([rng.uniform(-30, 30, (3000, 2)), rng.uniform(-3, 1, 3000)])
+    _, proj = PolarGrid(cfg.grid).project_in_grid(xyz.astype(np.float32))
+    channels = (rng.random((len(proj.index), 3)) > 0.7).astype(np.float32)
+    label_05, prob = NetworkPredictor(cfg, path).predict(proj, channels)
+    label_03, prob_03 = NetworkPredictor(cfg, out).predict(proj, channels)
+    np.testing.assert_array_equal(prob_03, prob)
+    np.testing.assert_array_equal(label_05, prob > 0.5)
+    np.testing.assert_array_equal(label_03, prob > 0.3)
+    assert (label_03 != label_05).any(), "the test scan has no probability in (0.3, 0.5]"
+    override = cfg.with_overrides(model={"threshold": 0.5})
+    np.testing.assert_array_equal(NetworkPredictor(override, out).predict(proj, channels)[0],
+                                  label_05)
+
+
+@pytest.mark.parametrize("bad", [0.0, 1.0, -0.2, 1.5])
+def test_a_threshold_outside_0_1_is_refused(exported, tmp_path, bad):
+    _, path = exported
+    with pytest.raises(ModelConfigError, match="strictly between 0 and 1"):
+        set_threshold(path, tmp_path / "bad.pt", bad, note="")
+    with pytest.raises(ConfigError, match="model.threshold"):
+        MotionBEVConfig().with_overrides(model={"threshold": bad})

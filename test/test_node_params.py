@@ -40,8 +40,9 @@ def _mapped() -> dict[str, str]:
 
 # Node defaults that differ from the core schema's, on purpose: with its two worker threads the
 # node does best with one torch thread on 2 cores (README, Numbers); the offline tools run one
-# thread of work and keep the schema's 2.
-NODE_DEFAULTS = {"num_threads": 1}
+# thread of work and keep the schema's 2. A ROS parameter cannot be None: threshold 0 stands for
+# the schema's None (the model file's own).
+NODE_DEFAULTS = {"num_threads": 1, "moving_threshold": 0.0}
 
 
 def test_every_mapped_parameter_is_a_schema_field_with_its_default_and_choices():
@@ -85,6 +86,8 @@ def test_build_config_maps_parameters_onto_the_preset():
     assert (cfg.motion.mode, cfg.motion.max_gap_s) == ("no_delay", 0.5)
     assert (cfg.model.path, cfg.model.device, cfg.model.num_threads) == ("/m.pt", "auto", 3)
     assert P.build_config(P.NodeParams()).model.path is None
+    assert P.build_config(P.NodeParams()).model.threshold is None
+    assert P.build_config(replace(P.NodeParams(), moving_threshold=0.4)).model.threshold == 0.4
 
 
 def test_config_file_replaces_the_preset_and_parameters_still_win(tmp_path):

@@ -233,6 +233,24 @@ def upgrade_model(model: Path, out_model: Path) -> None:
                   f"as {model}")
 
 
+@app.command("set-threshold")
+def set_threshold(model: Path, threshold: float, out_model: Path,
+                  note: Annotated[str, typer.Option(help="how the value was chosen (kept in "
+                                                         "the provenance)")] = "") -> None:
+    """Write a model file with its moving-probability threshold set (the default of
+    model.threshold; 0.5 = argmax); the network and config stay as they are."""
+    with one_line_errors():
+        from motionbev_core.io.paths import check_writable
+        from motionbev_core.model.modelfile import load_model
+        from motionbev_core.model.modelfile import set_threshold as write_threshold
+
+        check_writable(out_model.parent)
+        path = write_threshold(model, out_model, threshold, note)
+        loaded = load_model(path)
+    console.print(f"wrote {path}: {loaded.arch.name} ({loaded.cfg.motion.mode}), threshold "
+                  f"{loaded.threshold}")
+
+
 @app.command("import-checkpoint")
 def import_checkpoint(authors_pt: Path, out_model: Path, preset: Preset = None,
                       config: ConfigOpt = None) -> None:

@@ -3,7 +3,11 @@
 A model file is ``torch.jit.script`` of the (BatchNorm-folded, eval-mode) network, saved with
 ``_extra_files={"motionbev.json": ...}``::
 
-    {"format": 1, "arch": ArchConfig dict, "config": MotionBEVConfig dict, "provenance": {...}}
+    {"format": 1, "arch": ArchConfig dict, "config": MotionBEVConfig dict, "provenance": {...},
+     "threshold": 0.45}
+
+``threshold`` (optional; 0.5, the argmax, when absent) is the moving probability above which a
+point is labelled moving, chosen for the file on validation data (:func:`set_threshold`).
 
 It runs with only torch installed: ``torch.jit.load(path)(feat, motion, index, batch, 1)``.
 Loading checks the embedded config against the runtime config (``check_compatible``).
@@ -32,6 +36,7 @@ from motionbev_core.model.network import MotionBEVNet
 FORMAT = 1
 EXTRA_FILE = "motionbev.json"
 FLOAT_TOL = 1e-6
+ARGMAX_THRESHOLD = 0.5
 
 
 @dataclass
@@ -42,6 +47,7 @@ class LoadedModel:
     provenance: dict[str, Any]
     path: Path
     device: str
+    threshold: float = ARGMAX_THRESHOLD   # the file's moving-probability threshold
 
 
 def config_for_arch(arch: ArchConfig, base: MotionBEVConfig) -> MotionBEVConfig:
@@ -71,14 +77,16 @@ def _check_consistent(arch: ArchConfig, cfg: MotionBEVConfig, what: str) -> None
 
 
 def export_model(net: nn.Module, arch: ArchConfig, cfg: MotionBEVConfig, path: str | Path,
-                 provenance: dict[str, Any], fold_bn: bool = True) -> Path:
+                 provenance: dict[str, Any], fold_bn: bool = True,
+                 threshold: float = ARGMAX_THRESHOLD) -> Path:
     """Script ``net`` (an eval-mode copy, BatchNorms folded unless ``fold_bn`` is False) and
-    save it with its config to ``path``; returns the path."""
+    save it with its config and moving-probability threshold to ``path``; returns the path."""
     path = Path(path)
     _check_consistent(arch, cfg, f"cannot export {path}")
     try:
         meta = json.dumps({"format": FORMAT, "arch": arch.to_dict(), "config": cfg.to_dict(),
-                           "provenance": provenance}, indent=1, sort_keys=True)
+                           "provenance": provenance, "threshold": threshold}, indent=1,
+                          sort_keys=True)
     except (TypeError, ValueError) as exc:
         raise ModelConfigError(f"cannot export {path}: provenance is not JSON-serialisable "
                                f"({exc})") from None
@@ -145,8 +153,13 @@ def load_model(path: str | Path, runtime: MotionBEVConfig | None = None,
     _check_consistent(arch, cfg, f"model file {path}")
     if runtime is not None:
         check_compatible(cfg, arch, runtime, source=f"model file {path.name}")
+    threshold = meta.get("threshold", ARGMAX_THRESHOLD)
+    if not isinstance(threshold, (int, float)) or not 0.0 < threshold < 1.0:
+        raise ModelConfigError(f"model file {path}: embedded threshold {threshold!r} must lie "
+                               "strictly between 0 and 1")
     module.eval()
-    return LoadedModel(module, arch, cfg, dict(meta.get("provenance", {})), path, dev)
+    return LoadedModel(module, arch, cfg, dict(meta.get("provenance", {})), path, dev,
+                       float(threshold))
 
 
 def _same(a: Any, b: Any) -> bool:
@@ -212,7 +225,23 @@ def rescript_model(path: str | Path, out_path: str | Path) -> Path:
         raise ModelConfigError(f"model file {path}: its weights do not fit architecture "
                                f"{loaded.arch.name!r} ({_first_line(exc)})") from None
     provenance = {**loaded.provenance, "rescripted_by": f"motionbev_core {__version__}"}
-    return export_model(net, loaded.arch, loaded.cfg, out_path, provenance, fold_bn=False)
+    return export_model(net, loaded.arch, loaded.cfg, out_path, provenance, fold_bn=False,
+                        threshold=loaded.threshold)
+
+
+def set_threshold(path: str | Path, out_path: str | Path, threshold: float,
+                  note: str) -> Path:
+    """Write ``path`` to ``out_path`` (may be the same) with its moving-probability threshold
+    set (the network, config and provenance unchanged; ``note`` says how it was chosen, kept in
+    the provenance as ``threshold_note``)."""
+    if not 0.0 < threshold < 1.0:
+        raise ModelConfigError(f"threshold {threshold!r} must lie strictly between 0 and 1")
+    module, meta = _load(Path(path), "cpu")
+    meta = {**meta, "threshold": float(threshold),
+            "provenance": {**meta.get("provenance", {}), "threshold_note": note}}
+    module.save(str(out_path), _extra_files={EXTRA_FILE: json.dumps(meta, indent=1,
+                                                                     sort_keys=True)})
+    return Path(out_path)
 
 
 def sha256_of(path: Path) -> str:
