@@ -4,7 +4,7 @@ A model file is ``torch.jit.script`` of the (BatchNorm-folded, eval-mode) networ
 ``_extra_files={"motionbev.json": ...}``::
 
     {"format": 1, "arch": ArchConfig dict, "config": MotionBEVConfig dict, "provenance": {...},
-     "threshold": 0.45}
+     "threshold": 0.5}
 
 ``threshold`` (optional; 0.5, the argmax, when absent) is the moving probability above which a
 point is labelled moving, chosen for the file on validation data (:func:`set_threshold`).
