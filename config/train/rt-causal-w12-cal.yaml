@@ -4,6 +4,7 @@
 # session-12 delayed and no-delay files were fine-tuned with: train2-cal3 (3 deg / 5 cm, seed 41,
 # 40 sequences) and train4-cal6 (6 deg / 10 cm, seed 43, sequences 00-19); see
 # rt-delayed-w12-cal.yaml for the posejitter commands. Weights averaged every 10 steps from epoch 40.
+# Not shipped (session 13): see models/README.md, Training, "Session 13".
 #   motionbev train config/train/rt-causal-w12-cal.yaml   (add --resume to continue)
 # Relative paths are relative to this file.
 data:

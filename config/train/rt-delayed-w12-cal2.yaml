@@ -3,6 +3,7 @@
 # (lr 0.002 x0.97 an epoch), on the same data as rt-delayed-w12-cal.yaml (stage j plus the
 # train2-cal3 and train4-cal6 copies), with the weights averaged every 10 steps from epoch 3 so
 # that validation and the export see averaged weights rather than single-epoch spikes.
+# Not shipped (session 13): see models/README.md, Training, "Session 13".
 #   motionbev train config/train/rt-delayed-w12-cal2.yaml   (add --resume to continue)
 # Relative paths are relative to this file.
 data:
