@@ -123,7 +123,7 @@ class NodeParams:
         "boundary)")
     moving_threshold: float = _param(
         0.0, "moving probability above which a point is labelled moving; 0: the model file's own "
-        "(chosen on validation data; 0.5, the argmax, for files without one)",
+        "(0.5, the argmax, unless written with motionbev set-threshold; so for every bundled file)",
         config="model.threshold", bounds=(0.0, 1.0))
     num_threads: int = _param(
         1, "torch CPU threads of the network (and, at 2 or more, the motion features' two "

@@ -7,7 +7,7 @@ A model file is ``torch.jit.script`` of the (BatchNorm-folded, eval-mode) networ
      "threshold": 0.5}
 
 ``threshold`` (optional; 0.5, the argmax, when absent) is the moving probability above which a
-point is labelled moving, chosen for the file on validation data (:func:`set_threshold`).
+point is labelled moving, for example chosen on validation data (:func:`set_threshold`).
 
 It runs with only torch installed: ``torch.jit.load(path)(feat, motion, index, batch, 1)``.
 Loading checks the embedded config against the runtime config (``check_compatible``).
