@@ -174,18 +174,17 @@ class _Frame:
     pose: np.ndarray
     channels: np.ndarray    # float32 [C, M] (channel-major), one row per window that passes
     filled: int = 0         # rows computed so far
-    complete: bool = False  # no_delay / causal: its channels came from full windows only
+    complete: bool = False  # every row came from a full window
 
-    def output(self, delayed: bool) -> MotionOutput:
-        """The channels as the [M, C] rows of MotionOutput (``delayed``: complete once every
-        row is computed, as that mode only computes full windows)."""
+    def output(self) -> MotionOutput:
+        """The channels as the [M, C] rows of MotionOutput."""
         c, m = self.channels.shape
-        complete = self.filled == c if delayed else self.complete
         if c == 1:
-            return MotionOutput(self.token, self.channels.reshape(m, 1), self.filled, complete)
+            return MotionOutput(self.token, self.channels.reshape(m, 1), self.filled,
+                                self.complete)
         rows = np.empty((m, c), dtype=np.float32)
         point_major_into(self.channels, rows)
-        return MotionOutput(self.token, rows, self.filled, complete)
+        return MotionOutput(self.token, rows, self.filled, self.complete)
 
 
 class MotionWindow:
@@ -232,7 +231,7 @@ class MotionWindow:
         self._no_bounds[:, 0], self._no_bounds[:, 1] = -np.inf, np.inf
         self._frames: deque[_Frame] = deque()
         # full windows (N scans) computed in a row since the start or the last reset, and how
-        # many a no_delay / causal scan's channels span (delayed: see _Frame.output)
+        # many a no_delay / causal scan's channels span (delayed: see _update)
         self._full_windows = 0
         self._span = max(motion.n_last, motion.n_prev) if self._causal is not None else 1
         self._pool: ThreadPoolExecutor | None = None
@@ -260,18 +259,18 @@ class MotionWindow:
         if held == self.cfg.window:
             self._update(self.cfg.n_prev)
             self._full_windows += 1
-            frame.complete = self._full_windows >= self._span
             oldest = self._frames.popleft()
             if self._delayed:
-                return [oldest.output(delayed=True)]
+                return [oldest.output()]
+            frame.complete = self._full_windows >= self._span
         elif held >= 2 and not self._delayed:
             # start-up: the window of the scans held so far (newest up to n_last vs the older)
             self._update(max(1, held - self.cfg.n_last))
-        return [] if self._delayed else [frame.output(delayed=False)]
+        return [] if self._delayed else [frame.output()]
 
     def flush(self) -> list[MotionOutput]:
         """End of sequence: every pending scan (with the channels it has), then empty."""
-        out = [f.output(delayed=True) for f in self._frames] if self._delayed else []
+        out = [f.output() for f in self._frames] if self._delayed else []
         self._frames.clear()
         self._full_windows = 0
         if self._causal is not None:
@@ -308,8 +307,9 @@ class MotionWindow:
                 for k in range(cfg.window)]
         half = len(jobs) // 2
         self._map(lambda part: [gather_into(*job) for job in part], (jobs[:half], jobs[half:]))
-        for frame in frames:
+        for frame in frames:   # delayed computes full windows only
             frame.filled += 1
+            frame.complete = frame.filled == cfg.window
 
     def _map(self, fn: Callable[[T], R], items: Sequence[T]) -> list[R]:
         """``fn`` over ``items``, on the pool's threads when there is one."""

@@ -22,14 +22,28 @@ def split(tmp_path_factory):
     return root
 
 
-def _segmenter_counts(split, mode, model, threshold):
+@pytest.fixture(scope="module")
+def two_sequences(tmp_path_factory, split):
+    """``split``'s sequence and a second one, in one split."""
+    root = tmp_path_factory.mktemp("split2")
+    (root / "sequences").mkdir()
+    (root / "sequences" / "00").symlink_to(split / "sequences" / "00")
+    write_simulated_sequence(root / "sequences", "01", 10, "hdl64", seed=4)
+    (root / MANIFEST).write_text(json.dumps([{"name": "00"}, {"name": "01"}]))
+    return root
+
+
+def _segmenter_counts(split, mode, model, threshold, names=("00",)):
+    """Counts of a fresh Segmenter per sequence with ``model.threshold`` at ``threshold``."""
     cfg = runtime_for(mode).with_overrides(model={"path": str(model), "num_threads": 1,
                                                   "threshold": threshold})
-    seg, tally = Segmenter(cfg), Tally()
-    frames = list(KittiSequence(split / "sequences" / "00"))
-    results = [r for f in frames for r in seg.push(f.to_scan())] + seg.flush()
-    for frame, result in zip(frames, results, strict=True):
-        tally.add(frame.labels, result.label, frame.points[:, :3], ["all"])
+    tally = Tally()
+    for name in names:
+        seg = Segmenter(cfg)
+        frames = list(KittiSequence(split / "sequences" / name))
+        results = [r for f in frames for r in seg.push(f.to_scan())] + seg.flush()
+        for frame, result in zip(frames, results, strict=True):
+            tally.add(frame.labels, result.label, frame.points[:, :3], ["all"])
     return tally.counts["all"].tolist()
 
 
@@ -42,6 +56,14 @@ def test_each_threshold_scores_what_the_segmenter_labels_with_it(split, tiny_mod
         assert tally.counts["all"].tolist() == _segmenter_counts(split, mode, model, t), t
     moving = [int(tallies[t].counts["all"][[0, 1]].sum()) for t in (0.3, 0.5, 0.7)]
     assert moving == sorted(moving, reverse=True) and moving[0] > moving[-1]
+
+
+def test_one_segmenter_serves_every_sequence_of_the_sweep(two_sequences, tiny_model):
+    model = tiny_model("delayed")
+    tallies = sweep([two_sequences], "delayed", model, (0.4,))
+    assert tallies[0.4].frames == 20
+    assert tallies[0.4].counts["all"].tolist() == _segmenter_counts(
+        two_sequences, "delayed", model, 0.4, names=("00", "01"))
 
 
 def test_main_reports_every_threshold_and_the_best(split, tiny_model, tmp_path, capsys):

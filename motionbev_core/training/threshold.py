@@ -51,13 +51,11 @@ class _RecordingGate:
         return self.gate.apply(cell_key, label, prob, channels, filled)
 
 
-def sweep_sequence(seq_dir: Path, mode: str, model: Path, thresholds: tuple[float, ...],
-                   tallies: dict[float, Tally]) -> None:
-    """Add one sequence's scores at every threshold to ``tallies``."""
-    cfg = runtime_for(mode).with_overrides(model={"path": str(model), "num_threads": 1})
-    seg = Segmenter(cfg)
-    recorder = _RecordingGate(seg.gate)
-    seg.gate = recorder   # type: ignore[assignment]  # same apply() interface
+def sweep_sequence(seg: Segmenter, recorder: _RecordingGate, seq_dir: Path,
+                   thresholds: tuple[float, ...], tallies: dict[float, Tally]) -> None:
+    """Add one sequence's scores at every threshold to ``tallies`` (``seg`` runs with
+    ``recorder`` as its gate; the flush at the end leaves it ready for the next sequence)."""
+    recorder.calls.clear()
     frames = list(KittiSequence(seq_dir))
     results = [r for f in frames for r in seg.push(f.to_scan())] + seg.flush()
     if not len(results) == len(recorder.calls) == len(frames):
@@ -79,10 +77,15 @@ def sweep_sequence(seq_dir: Path, mode: str, model: Path, thresholds: tuple[floa
 def sweep(splits: list[Path], mode: str, model: Path,
           thresholds: tuple[float, ...] = DEFAULT_THRESHOLDS) -> dict[float, Tally]:
     """Scores of ``model`` on every sequence of ``splits`` at each threshold."""
+    cfg = runtime_for(mode).with_overrides(model={"path": str(model), "num_threads": 1})
+    seg = Segmenter(cfg)
+    recorder = _RecordingGate(seg.gate)
+    seg.gate = recorder   # type: ignore[assignment]  # same apply() interface
     tallies = {t: Tally() for t in thresholds}
     for split in splits:
         for entry in json.loads((split / MANIFEST).read_text()):
-            sweep_sequence(split / "sequences" / entry["name"], mode, model, thresholds, tallies)
+            sweep_sequence(seg, recorder, split / "sequences" / entry["name"], thresholds,
+                           tallies)
     return tallies
 
 
