@@ -31,7 +31,7 @@ from motionbev_core.sim.sequence import (
     simulate_sequence,
     write_simulated_sequence,
 )
-from motionbev_core.sim.things import Agent
+from motionbev_core.sim.things import Agent, Thing, make_thing
 
 MOVING_IDS = set(MOVING_CLASS.values())
 
@@ -74,7 +74,8 @@ def _box_distance(points: np.ndarray, center, half, yaw) -> np.ndarray:
 
 
 def _part_distance(agent: Agent, local: np.ndarray) -> np.ndarray:
-    """Distance of points in an agent's frame to the surface of its nearest part."""
+    """Distance of points in an agent's frame to the surface of its nearest part (to the
+    volume of a porous part, which rays enter)."""
     best = np.full(len(local), np.inf)
     for part in agent.parts:
         q = local - np.array(part.offset)
@@ -88,7 +89,7 @@ def _part_distance(agent: Agent, local: np.ndarray) -> np.ndarray:
             best = np.minimum(best, np.abs(np.linalg.norm(q / size, axis=1) - 1.0) * size.min())
             continue
         sd = np.linalg.norm(np.maximum(e, 0.0), axis=1) + np.minimum(e.max(axis=1), 0.0)
-        best = np.minimum(best, np.abs(sd))
+        best = np.minimum(best, np.maximum(sd, 0.0) if part.porosity > 0 else np.abs(sd))
     return best
 
 
@@ -379,6 +380,65 @@ def test_porous_shapes_stop_rays_inside_or_let_them_through():
     again = sim_raycast.Hits.empty((1, n))
     sim_raycast.cast(rays, shapes, again, seed=2)
     assert not np.array_equal(hits.depth, again.depth)   # other draws in another scan
+
+
+def _thing_shapes(kind: str, seed: int) -> tuple[sim_raycast.Shapes, Thing]:
+    thing = make_thing(kind, np.random.default_rng(seed))
+    parts = thing.parts
+    return sim_raycast.Shapes(np.array([p.kind for p in parts], np.int8),
+                              np.array([p.size for p in parts]),
+                              np.array([p.offset for p in parts]) + [10.0, 0.0, 0.0],
+                              np.zeros(len(parts)), np.arange(len(parts), dtype=np.int32),
+                              porosity=np.array([p.porosity for p in parts])), thing
+
+
+def _side_rays(z: float, n: int = 400) -> sim_raycast.Rays:
+    """``n`` parallel rays along +y at height ``z``, x spread over 9.6-10.4 m."""
+    dirs = np.zeros((1, n, 3), np.float32)
+    dirs[0, :, 1] = 1.0
+    origin = np.zeros((n, 3), np.float32)
+    origin[:, 0], origin[:, 1], origin[:, 2] = np.linspace(9.6, 10.4, n), -6.0, z
+    return sim_raycast.Rays(origin, dirs, np.zeros(n), -np.linspace(0, 1e-3, n), None, 0.0,
+                            0.0, 0.0, 12.0)
+
+
+@pytest.mark.parametrize("kind", ["car", "van", "bus"])
+def test_vehicle_windows_let_rays_in_and_through_but_the_body_stops_them(kind):
+    shapes, thing = _thing_shapes(kind, 3)
+    glazed = [i for i, p in enumerate(thing.parts) if p.porosity > 0]
+    assert len(glazed) == 1
+    window = thing.parts[glazed[0]]
+    near_side = 6.0 - thing.half[1]
+    depths = []
+    for seed in (1, 2):
+        hits = sim_raycast.Hits.empty((1, 400))
+        sim_raycast.cast(_side_rays(window.offset[2]), shapes, hits, seed)
+        depths.append(hits.depth[0])
+        inside = np.isfinite(hits.depth[0]) & (hits.depth[0] > near_side + 0.3)
+        assert inside.mean() > 0.2                          # seats, far side
+        assert (~np.isfinite(hits.depth[0])).mean() > 0.02  # straight through
+    assert not np.array_equal(*depths)                      # drawn anew every scan
+    body = sim_raycast.Hits.empty((1, 400))
+    sim_raycast.cast(_side_rays(thing.parts[0].offset[2]), shapes, body, 1)
+    assert np.isfinite(body.depth[0]).all()
+    assert np.abs(body.depth[0] - near_side).max() < 0.05
+
+
+def test_car_roof_is_solid_above_its_windows():
+    shapes, thing = _thing_shapes("car", 4)
+    window = next(p for p in thing.parts if p.porosity > 0)
+    n = 300
+    dirs = np.zeros((1, n, 3), np.float32)
+    dirs[0, :, 2] = -1.0
+    origin = np.zeros((n, 3), np.float32)
+    origin[:, 0] = 10.0 + window.offset[0] + np.linspace(-0.5, 0.5, n) * window.size[0]
+    origin[:, 2] = 5.0
+    rays = sim_raycast.Rays(origin, dirs, np.zeros(n), -np.linspace(0, 1e-3, n), None, 0.0,
+                            0.0, 0.0, 12.0)
+    hits = sim_raycast.Hits.empty((1, n))
+    sim_raycast.cast(rays, shapes, hits, 1)
+    roof = max(p.offset[2] + p.size[2] for p in thing.parts)
+    assert np.abs(hits.depth[0] - (5.0 - roof)).max() < 1e-3
 
 
 def test_terrain_relief_is_hit_where_the_ground_is():

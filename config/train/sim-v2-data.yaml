@@ -34,6 +34,18 @@ splits:
     frames: 40
     families: {cruise: 0.35, stop_and_go: 0.35, highway: 0.3}
     sensors: {hdl64: 0.4, vlp16: 0.1, vlp32: 0.2, os1-128: 0.2, livox-avia: 0.1}
+  train5:           # round 2, session 14: new seeds, car and bus windows glazed (sim/things.py)
+    seed: 1400
+    sequences: 24
+    frames: 40
+    families: {cruise: 0.45, stop_and_go: 0.4, highway: 0.15}
+    sensors: {hdl64: 0.4, vlp16: 0.1, vlp32: 0.2, os1-128: 0.2, livox-avia: 0.1}
+  train6:           # session 14: more glazed scenes (new seeds)
+    seed: 1500
+    sequences: 36
+    frames: 40
+    families: {cruise: 0.4, stop_and_go: 0.35, highway: 0.25}
+    sensors: {hdl64: 0.35, vlp16: 0.1, vlp32: 0.2, os1-128: 0.25, livox-avia: 0.1}
   val:
     seed: 2000
     sequences: 3
@@ -48,6 +60,12 @@ splits:
     families: {turn: 1.0}
     sensors: {hdl64: 0.5, vlp16: 0.25, os1-128: 0.25}
   test:
+    seed: 3000
+    sequences: 6
+    frames: 40
+    families: {standstill: 0.3, turn: 0.3, cruise: 0.15, stop_and_go: 0.1, highway: 0.15}
+    sensors: {hdl64: 0.3, vlp32: 0.2, os1-128: 0.15, os1-64: 0.35}
+  test-glass:       # session 14: the test split's scenes again (same seed), windows glazed
     seed: 3000
     sequences: 6
     frames: 40

@@ -93,7 +93,7 @@ class Builder:
         for p in thing.parts:
             dx, dy, dz = p.offset
             self.add(p.kind, p.size, (x + c * dx - s * dy, y + s * dx + c * dy, z + dz), yaw,
-                     thing.semantic, p.reflectivity, instance)
+                     thing.semantic, p.reflectivity, instance, p.porosity)
         return True
 
     def agent(self, kind: str, motion: Motion, reach: float = 110.0) -> Agent | None:

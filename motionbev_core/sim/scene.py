@@ -141,7 +141,7 @@ class Scenario:
         """Parts of the agents within ``reach`` of ``origin`` at ``stamp``, in the caster
         frame (world minus ``origin``), moving as fitted over stamp +- ``half_sweep``."""
         times = stamp + np.array([-half_sweep, 0.0, half_sweep])
-        kind, size, owner, poses = [], [], [], []
+        kind, size, owner, porosity, poses = [], [], [], [], []
         for agent in self.agents:
             xy, heading = agent.motion.state(times)[:2]
             if np.hypot(*(xy[1] - origin[:2])) > reach:
@@ -156,11 +156,13 @@ class Scenario:
                 kind.append(part.kind)
                 size.append(part.size)
                 owner.append(own)
+                porosity.append(part.porosity)
         pose = np.array(poses).reshape(-1, 3, 4)   # [P, (before, at, after), (x, y, z, yaw)]
         vel = (pose[:, 2] - pose[:, 0]) / (2.0 * half_sweep)
         acc = (pose[:, 2] - 2.0 * pose[:, 1] + pose[:, 0]) / half_sweep ** 2
         return Shapes(np.array(kind, np.int8), np.array(size).reshape(-1, 3), pose[:, 1, :3],
-                      pose[:, 1, 3], np.array(owner, np.int32), vel, acc)
+                      pose[:, 1, 3], np.array(owner, np.int32), vel, acc,
+                      np.array(porosity, np.float64))
 
 
 # ---------------------------------------------------------------- the ego's plan and route

@@ -54,7 +54,6 @@ from motionbev_core.sim.sensors import (
     sweep_rays,
 )
 
-SIMULATOR_VERSION = "2"
 POSE_SOURCES = ("gt", "kiss-icp")
 _MIXED_EDGE_M = 0.3   # depth step between neighbouring returns that makes an edge
 _CAST_REACH_M = 75.0  # shapes beyond this (plus their size) are not cast: the grid ends at 50 m

@@ -1,5 +1,9 @@
 """Road users and parked vehicles as a few primitives each: cars, vans, trucks, buses,
-motorcycles, bicycles and people, with their SemanticKITTI class and footprint."""
+motorcycles, bicycles and people, with their SemanticKITTI class and footprint.
+
+Car and bus windows are porous (``Part.porosity``): a ray passes the glass and stops on the
+seats, the far side or beyond it at a random depth, drawn anew in every scan, as rays do on
+real glazing."""
 
 from __future__ import annotations
 
@@ -12,6 +16,7 @@ from motionbev_core.sim.kinematics import Motion
 from motionbev_core.sim.raycast import BOX, CYLINDER, ELLIPSOID
 
 KINDS = ("car", "van", "truck", "bus", "motorcycle", "bicycle", "person")
+_ROOF_M = 0.06   # solid roof panel above a car's windows
 VEHICLE_MIX = {"car": 0.62, "van": 0.12, "truck": 0.1, "bus": 0.08, "motorcycle": 0.08}
 
 
@@ -23,6 +28,7 @@ class Part:
     size: tuple[float, float, float]
     offset: tuple[float, float, float]
     reflectivity: float
+    porosity: float = 0.0   # mean free path (m) of a ray inside the part; 0 = solid
 
 
 @dataclass(frozen=True)
@@ -45,6 +51,12 @@ class Thing:
     half: tuple[float, float]
 
 
+def _glazing(rng: np.random.Generator, lo: float, hi: float) -> float:
+    """A window's mean free path (m), drawn from a child of ``rng`` so that ``rng``'s own
+    stream, and with it every scene made before windows were glazed, stays as it was."""
+    return float(rng.spawn(1)[0].uniform(lo, hi))
+
+
 def _block(length: float, width: float, z0: float, z1: float, x: float, refl: float) -> Part:
     return Part(BOX, (length / 2, width / 2, (z1 - z0) / 2), (x, 0.0, (z0 + z1) / 2), refl)
 
@@ -64,10 +76,14 @@ def _car(rng: np.random.Generator, van: bool) -> Thing:
     paint = rng.uniform(0.08, 0.65)
     waist = (0.75 if van else 0.58) * height
     cabin = 0.42 if van else rng.uniform(0.22, 0.32)
+    see_through = _glazing(rng, 0.4, 2.0)   # from tinted / cluttered to clear and empty
+    x, half_l, half_w = (-0.03 if van else -0.06) * length, cabin * length, 0.45 * width
+    top = height - _ROOF_M
     parts = [
         _block(length, width, 0.18, waist, 0.0, paint),
-        Part(BOX, (cabin * length, 0.45 * width, (height - waist) / 2),
-             ((-0.03 if van else -0.06) * length, 0.0, (height + waist) / 2), 0.5 * paint),
+        Part(BOX, (half_l, half_w, (top - waist) / 2), (x, 0.0, (top + waist) / 2),
+             0.5 * paint, see_through),
+        Part(BOX, (half_l, half_w, _ROOF_M / 2), (x, 0.0, height - _ROOF_M / 2), paint),
         *_wheels(length, width, 2, 0.31, 0.1),
     ]
     return Thing(CAR, tuple(parts), (length / 2, width / 2))
@@ -96,7 +112,8 @@ def _bus(rng: np.random.Generator) -> Thing:
     paint, glass = rng.uniform(0.3, 0.7), rng.uniform(0.05, 0.15)
     parts = [
         _block(length, width, 0.3, 1.15, 0.0, paint),
-        _block(length - 0.2, width - 0.04, 1.15, height - 0.35, 0.0, glass),
+        Part(BOX, ((length - 0.2) / 2, (width - 0.04) / 2, (height - 1.5) / 2),
+             (0.0, 0.0, (height + 0.8) / 2), glass, _glazing(rng, 0.8, 2.5)),
         _block(length, width, height - 0.35, height, 0.0, paint),
         *_wheels(length, width, 3 if articulated else 2, 0.5, 0.1),
     ]

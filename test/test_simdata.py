@@ -1,0 +1,41 @@
+"""The bundled models' simulation plan: training never sees the held-out families, sensors or
+scenes, and the glazed test copy plans the test split's scenes."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from motionbev_core.config import read_yaml_mapping
+from motionbev_core.errors import ConfigError
+from motionbev_core.training.simdata import plan_split
+
+PLAN = Path(__file__).resolve().parents[1] / "config/train/sim-v2-data.yaml"
+
+
+@pytest.fixture(scope="module")
+def plans() -> dict[str, list[dict]]:
+    splits = read_yaml_mapping(PLAN, "simulation plan")["splits"]
+    return {name: plan_split(spec) for name, spec in splits.items()}
+
+
+def test_training_splits_hold_no_held_out_family_sensor_or_seed(plans):
+    train = [e for name, p in plans.items() if name.startswith("train") for e in p]
+    held = [e for name, p in plans.items() if not name.startswith("train") for e in p]
+    assert len(train) >= 185 and len(held) >= 18
+    assert not {e["family"] for e in train} & {"turn", "standstill"}
+    assert "os1-64" not in {e["sensor"] for e in train}
+    assert not {e["seed"] for e in train} & {e["seed"] for e in held}
+
+
+def test_glazed_test_copy_plans_the_test_scenes(plans):
+    assert plans["test-glass"] == plans["test"]
+    assert plans["train5"] != plans["train6"]
+
+
+def test_unknown_sensor_is_refused():
+    spec = {"seed": 1, "sequences": 2, "frames": 3, "families": {"cruise": 1.0},
+            "sensors": {"hdl-65": 1.0}}
+    with pytest.raises(ConfigError, match="unknown sensors"):
+        plan_split(spec)
