@@ -1,5 +1,5 @@
 """The bundled models' simulation plan: training never sees the held-out families, sensors or
-scenes, and the glazed test copy plans the test split's scenes."""
+scenes, and the glazed copies plan the scenes of the splits they copy."""
 
 from __future__ import annotations
 
@@ -23,14 +23,15 @@ def plans() -> dict[str, list[dict]]:
 def test_training_splits_hold_no_held_out_family_sensor_or_seed(plans):
     train = [e for name, p in plans.items() if name.startswith("train") for e in p]
     held = [e for name, p in plans.items() if not name.startswith("train") for e in p]
-    assert len(train) >= 185 and len(held) >= 18
+    assert len(train) >= 185 and len(held) >= 24
     assert not {e["family"] for e in train} & {"turn", "standstill"}
     assert "os1-64" not in {e["sensor"] for e in train}
     assert not {e["seed"] for e in train} & {e["seed"] for e in held}
 
 
-def test_glazed_test_copy_plans_the_test_scenes(plans):
-    assert plans["test-glass"] == plans["test"]
+def test_glazed_copies_plan_the_scenes_they_copy(plans):
+    for split in ("val", "val2", "test"):
+        assert plans[f"{split}-glass"] == plans[split]
     assert plans["train5"] != plans["train6"]
 
 

@@ -59,6 +59,19 @@ splits:
     frames: 40
     families: {turn: 1.0}
     sensors: {hdl64: 0.5, vlp16: 0.25, os1-128: 0.25}
+  val-glass:        # session 14: the val and val2 scenes again (same seeds), windows glazed
+    seed: 2000
+    sequences: 3
+    made: 2
+    frames: 40
+    families: {turn: 1.0}
+    sensors: {hdl64: 0.34, vlp32: 0.33, os1-128: 0.33}
+  val2-glass:
+    seed: 2100
+    sequences: 4
+    frames: 40
+    families: {turn: 1.0}
+    sensors: {hdl64: 0.5, vlp16: 0.25, os1-128: 0.25}
   test:
     seed: 3000
     sequences: 6
