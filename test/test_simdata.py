@@ -23,14 +23,14 @@ def plans() -> dict[str, list[dict]]:
 def test_training_splits_hold_no_held_out_family_sensor_or_seed(plans):
     train = [e for name, p in plans.items() if name.startswith("train") for e in p]
     held = [e for name, p in plans.items() if not name.startswith("train") for e in p]
-    assert len(train) >= 185 and len(held) >= 24
+    assert len(train) >= 185 and len(held) >= 30
     assert not {e["family"] for e in train} & {"turn", "standstill"}
     assert "os1-64" not in {e["sensor"] for e in train}
     assert not {e["seed"] for e in train} & {e["seed"] for e in held}
 
 
 def test_glazed_copies_plan_the_scenes_they_copy(plans):
-    for split in ("val", "val2", "test"):
+    for split in ("train", "train2", "train3", "train4", "val", "val2", "test"):
         assert plans[f"{split}-glass"] == plans[split]
     assert plans["train5"] != plans["train6"]
 

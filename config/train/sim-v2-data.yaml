@@ -59,6 +59,31 @@ splits:
     frames: 40
     families: {turn: 1.0}
     sensors: {hdl64: 0.5, vlp16: 0.25, os1-128: 0.25}
+  train-glass:     # session 14: train .. train4 again (same seeds), windows glazed
+    seed: 1000
+    sequences: 16
+    made: 9
+    frames: 50
+    families: {cruise: 0.4, stop_and_go: 0.35, highway: 0.25}
+    sensors: {hdl64: 0.4, vlp16: 0.15, vlp32: 0.2, os1-128: 0.25}
+  train2-glass:
+    seed: 1100
+    sequences: 40
+    frames: 50
+    families: {cruise: 0.4, stop_and_go: 0.35, highway: 0.25}
+    sensors: {hdl64: 0.3, vlp16: 0.15, vlp32: 0.2, os1-128: 0.25, livox-avia: 0.1}
+  train3-glass:
+    seed: 1200
+    sequences: 16
+    frames: 40
+    families: {stop_and_go: 0.75, cruise: 0.25}
+    sensors: {hdl64: 0.45, vlp16: 0.15, vlp32: 0.2, os1-128: 0.2}
+  train4-glass:
+    seed: 1300
+    sequences: 60
+    frames: 40
+    families: {cruise: 0.35, stop_and_go: 0.35, highway: 0.3}
+    sensors: {hdl64: 0.4, vlp16: 0.1, vlp32: 0.2, os1-128: 0.2, livox-avia: 0.1}
   val-glass:        # session 14: the val and val2 scenes again (same seeds), windows glazed
     seed: 2000
     sequences: 3
@@ -74,6 +99,12 @@ splits:
     sensors: {hdl64: 0.5, vlp16: 0.25, os1-128: 0.25}
   test:
     seed: 3000
+    sequences: 6
+    frames: 40
+    families: {standstill: 0.3, turn: 0.3, cruise: 0.15, stop_and_go: 0.1, highway: 0.15}
+    sensors: {hdl64: 0.3, vlp32: 0.2, os1-128: 0.15, os1-64: 0.35}
+  test2-glass:      # session 14: new test scenes, windows glazed; made, not run on any model in
+    seed: 3100       # session 14 (for the next decision)
     sequences: 6
     frames: 40
     families: {standstill: 0.3, turn: 0.3, cruise: 0.15, stop_and_go: 0.1, highway: 0.15}
