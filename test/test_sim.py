@@ -359,14 +359,21 @@ def test_simulate_writes_numbered_sequences_with_distinct_seeds(tmp_path):
 # ---------------------------------------------------------------- simulator v2 realism
 
 
+def _parallel_rays(origin: np.ndarray, axis: int, sign: float = 1.0) -> sim_raycast.Rays:
+    """One row of parallel rays from ``origin`` [n, 3] along world axis ``axis`` (``sign``)."""
+    n = len(origin)
+    dirs = np.zeros((1, n, 3), np.float32)
+    dirs[0, :, axis] = sign
+    origin = origin.astype(np.float32)
+    return sim_raycast.Rays(origin, dirs, np.zeros(n), -np.linspace(0, 1e-3, n), None, 0.0,
+                            0.0, 0.0, float(np.linalg.norm(origin, axis=1).max()))
+
+
 def test_porous_shapes_stop_rays_inside_or_let_them_through():
     n = 4000
-    dirs = np.zeros((1, n, 3), np.float32)
-    dirs[0, :, 0] = 1.0
-    origin = np.zeros((n, 3), np.float32)
+    origin = np.zeros((n, 3))
     origin[:, 1] = np.linspace(-0.2, 0.2, n)
-    rays = sim_raycast.Rays(origin, dirs, np.zeros(n), -np.linspace(0, 1e-3, n), None, 0.0,
-                            0.0, 0.0, 0.2)
+    rays = _parallel_rays(origin, 0)
     shapes = sim_raycast.Shapes(np.array([sim_raycast.ELLIPSOID], np.int8),
                                 np.array([[1.0, 1.0, 1.0]]), np.array([[10.0, 0.0, 0.0]]),
                                 np.zeros(1), np.array([5], np.int32),
@@ -394,12 +401,9 @@ def _thing_shapes(kind: str, seed: int) -> tuple[sim_raycast.Shapes, Thing]:
 
 def _side_rays(z: float, n: int = 400) -> sim_raycast.Rays:
     """``n`` parallel rays along +y at height ``z``, x spread over 9.6-10.4 m."""
-    dirs = np.zeros((1, n, 3), np.float32)
-    dirs[0, :, 1] = 1.0
-    origin = np.zeros((n, 3), np.float32)
+    origin = np.zeros((n, 3))
     origin[:, 0], origin[:, 1], origin[:, 2] = np.linspace(9.6, 10.4, n), -6.0, z
-    return sim_raycast.Rays(origin, dirs, np.zeros(n), -np.linspace(0, 1e-3, n), None, 0.0,
-                            0.0, 0.0, 12.0)
+    return _parallel_rays(origin, 1)
 
 
 @pytest.mark.parametrize("kind", ["car", "van", "bus"])
@@ -428,15 +432,11 @@ def test_car_roof_is_solid_above_its_windows():
     shapes, thing = _thing_shapes("car", 4)
     window = next(p for p in thing.parts if p.porosity > 0)
     n = 300
-    dirs = np.zeros((1, n, 3), np.float32)
-    dirs[0, :, 2] = -1.0
-    origin = np.zeros((n, 3), np.float32)
+    origin = np.zeros((n, 3))
     origin[:, 0] = 10.0 + window.offset[0] + np.linspace(-0.5, 0.5, n) * window.size[0]
     origin[:, 2] = 5.0
-    rays = sim_raycast.Rays(origin, dirs, np.zeros(n), -np.linspace(0, 1e-3, n), None, 0.0,
-                            0.0, 0.0, 12.0)
     hits = sim_raycast.Hits.empty((1, n))
-    sim_raycast.cast(rays, shapes, hits, 1)
+    sim_raycast.cast(_parallel_rays(origin, 2, -1.0), shapes, hits, 1)
     roof = max(p.offset[2] + p.size[2] for p in thing.parts)
     assert np.abs(hits.depth[0] - (5.0 - roof)).max() < 1e-3
 

@@ -57,8 +57,10 @@ def _glazing(rng: np.random.Generator, lo: float, hi: float) -> float:
     return float(rng.spawn(1)[0].uniform(lo, hi))
 
 
-def _block(length: float, width: float, z0: float, z1: float, x: float, refl: float) -> Part:
-    return Part(BOX, (length / 2, width / 2, (z1 - z0) / 2), (x, 0.0, (z0 + z1) / 2), refl)
+def _block(length: float, width: float, z0: float, z1: float, x: float, refl: float,
+           porosity: float = 0.0) -> Part:
+    return Part(BOX, (length / 2, width / 2, (z1 - z0) / 2), (x, 0.0, (z0 + z1) / 2), refl,
+                porosity)
 
 
 def _wheels(length: float, width: float, axles: int, radius: float, refl: float) -> list[Part]:
@@ -77,13 +79,12 @@ def _car(rng: np.random.Generator, van: bool) -> Thing:
     waist = (0.75 if van else 0.58) * height
     cabin = 0.42 if van else rng.uniform(0.22, 0.32)
     see_through = _glazing(rng, 0.4, 2.0)   # from tinted / cluttered to clear and empty
-    x, half_l, half_w = (-0.03 if van else -0.06) * length, cabin * length, 0.45 * width
+    x, cabin_l, cabin_w = (-0.03 if van else -0.06) * length, 2 * cabin * length, 0.9 * width
     top = height - _ROOF_M
     parts = [
         _block(length, width, 0.18, waist, 0.0, paint),
-        Part(BOX, (half_l, half_w, (top - waist) / 2), (x, 0.0, (top + waist) / 2),
-             0.5 * paint, see_through),
-        Part(BOX, (half_l, half_w, _ROOF_M / 2), (x, 0.0, height - _ROOF_M / 2), paint),
+        _block(cabin_l, cabin_w, waist, top, x, 0.5 * paint, see_through),
+        _block(cabin_l, cabin_w, top, height, x, paint),
         *_wheels(length, width, 2, 0.31, 0.1),
     ]
     return Thing(CAR, tuple(parts), (length / 2, width / 2))
@@ -112,8 +113,8 @@ def _bus(rng: np.random.Generator) -> Thing:
     paint, glass = rng.uniform(0.3, 0.7), rng.uniform(0.05, 0.15)
     parts = [
         _block(length, width, 0.3, 1.15, 0.0, paint),
-        Part(BOX, ((length - 0.2) / 2, (width - 0.04) / 2, (height - 1.5) / 2),
-             (0.0, 0.0, (height + 0.8) / 2), glass, _glazing(rng, 0.8, 2.5)),
+        _block(length - 0.2, width - 0.04, 1.15, height - 0.35, 0.0, glass,
+               _glazing(rng, 0.8, 2.5)),
         _block(length, width, height - 0.35, height, 0.0, paint),
         *_wheels(length, width, 3 if articulated else 2, 0.5, 0.1),
     ]
