@@ -40,7 +40,7 @@ from torch.utils.flop_counter import FlopCounterMode
 from motionbev_core import allocator
 from motionbev_core.config import PRECISIONS, load_preset
 from motionbev_core.model.arch import get_preset
-from motionbev_core.model.modelfile import config_for_arch, export_model
+from motionbev_core.model.modelfile import config_for_arch, export_model, resolve_precision
 from motionbev_core.model.network import (
     MotionBEVNet,
     column_max,
@@ -145,8 +145,9 @@ def main() -> None:
     parser.add_argument("--archs", nargs="+", default=["motionbev", "motionbev-lite"])
     parser.add_argument("--authors", action="store_true",
                         help="also time the authors' forward stand-in (reference arch)")
-    parser.add_argument("--precision", choices=PRECISIONS, default="float32",
-                        help="model.precision of the Segmenter (the stand-in runs float32)")
+    parser.add_argument("--precision", choices=PRECISIONS, default="auto",
+                        help="model.precision of the Segmenter, auto as in the node (the "
+                             "stand-in runs float32)")
     args = parser.parse_args()
     tuned = allocator.tune()
     torch.set_num_threads(args.threads)
@@ -154,7 +155,7 @@ def main() -> None:
     points = np.median([len(f.points) for f in frames])
     print(f"{len(frames)} simulated HDL-64 frames, median {points:.0f} points, "
           f"{args.threads} threads, malloc tuning {'on' if tuned else 'off'}, "
-          f"precision {args.precision}\n")
+          f"precision {args.precision} ({resolve_precision(args.precision, 'cpu')} here)\n")
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
         for arch_name in args.archs:

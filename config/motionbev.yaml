@@ -34,7 +34,7 @@
     max_gap_s: 1.0                  # larger stamp gaps / going back restart the window
     model_path: ""                  # TorchScript model file; "" = bundled default for the mode
     device: cpu                     # cpu | cuda | auto                              (model.device)
-    precision: float32              # float32 | bfloat16 (autocast; for CPUs with native bf16) (model.precision)
+    precision: auto                 # auto (bfloat16 on CPUs with native bf16) | float32 | bfloat16 (model.precision)
     moving_threshold: 0.0           # moving probability cut; 0 = the model file's own (model.threshold)
     evidence_gate: true             # moving clusters need motion residual (gate.enabled)
     gate_min_share: 0.35            # of their cells near a residual         (gate.min_share)

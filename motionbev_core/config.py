@@ -23,10 +23,10 @@ DEFAULT_PRESET = "hdl64"
 MotionMode = Literal["delayed", "no_delay", "causal"]
 FeatureGrid = Literal["reference", "network"]
 Device = Literal["cpu", "cuda", "auto"]
-# bfloat16: the network runs under torch.autocast (measured faster for the reference
-# architecture on a CPU with native bf16, AVX512-BF16; labels may differ near the decision
-# boundary)
-Precision = Literal["float32", "bfloat16"]
+# bfloat16: the network runs under torch.autocast (measured faster on a CPU with native bf16,
+# AVX512-BF16; labels may differ near the decision boundary); auto: bfloat16 where the device is
+# a CPU with native bf16 (AVX512-BF16 or AMX), float32 elsewhere (modelfile.resolve_precision)
+Precision = Literal["auto", "float32", "bfloat16"]
 PRECISIONS: tuple[str, ...] = get_args(Precision)
 
 
@@ -148,7 +148,7 @@ class ModelConfig(_Strict):
     path: str | None = None
     device: Device = "cpu"
     num_threads: int = 2
-    precision: Precision = "float32"
+    precision: Precision = "auto"
     # moving probability above which a point is labelled moving; None: the model file's own
     # (``modelfile.set_threshold``; 0.5, the argmax, for a file that has none)
     threshold: float | None = None

@@ -30,6 +30,7 @@ from motionbev_core.model.modelfile import (
     LoadedModel,
     geometry_changes,
     load_model,
+    resolve_precision,
     with_model_geometry,
 )
 from motionbev_core.model.network import POINT_CHUNK
@@ -107,12 +108,15 @@ class NetworkPredictor:
         torch.set_num_threads(cfg.model.num_threads)
         self.model: LoadedModel = load_model(path, runtime=cfg, device=cfg.model.device)
         self.geometry_changes = geometry_changes(cfg, self.model.cfg)
-        self.cfg = with_model_geometry(cfg, self.model.cfg)
-        self.name = self.model.arch.name
         self.device = self.model.device
+        self.name = self.model.arch.name
         self._dev = torch.device(self.device)
         self._staged = self.device == "cpu" and hasattr(self.model.module, "column_logits")
-        self._bf16 = cfg.model.precision == "bfloat16"
+        precision = self._precision_for(cfg.model.precision, path)
+        # the effective config: the model's geometry, the precision in use (auto resolved)
+        self.cfg = with_model_geometry(cfg, self.model.cfg).with_overrides(
+            model={"precision": precision})
+        self._bf16 = precision == "bfloat16"
         self.threshold = self.model.threshold if cfg.model.threshold is None \
             else cfg.model.threshold
         # moving iff sigmoid(margin) > threshold, i.e. margin > logit(threshold)
@@ -154,6 +158,20 @@ class NetworkPredictor:
             prob = torch.sigmoid(margin)          # = softmax(logits)[:, 1]
             pred = (margin > self._margin_cut).to(torch.uint8)  # 0.5: argmax, ties static
         return pred.cpu().numpy(), prob.cpu().numpy()
+
+    def _precision_for(self, requested: str, path: str | Path) -> str:
+        """``model.precision`` resolved: bfloat16 needs the staged path (a CPU and a file that
+        exports ``column_logits``), since a file's whole forward fails under autocast; auto
+        falls back to float32 there."""
+        precision = resolve_precision(requested, self.device)
+        if precision == "bfloat16" and not self._staged:
+            if requested == "auto":
+                return "float32"
+            raise ModelConfigError(
+                f"model.precision 'bfloat16' needs the staged network on a CPU; {path} on "
+                f"{self.device} runs its whole forward (use float32 or auto, or re-script the "
+                f"file: motionbev upgrade-model)")
+        return precision
 
     def _precision(self) -> torch.autocast:
         """``model.precision``: bfloat16 runs the network under autocast, float32 as it is."""

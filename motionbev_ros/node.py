@@ -185,8 +185,9 @@ class MotionBEVNode(Node):
         seg = self.segmenter
         self.get_logger().info(
             f"model {seg.model_name} ({seg.cfg.motion.mode}, {seg.delay_frames} frames delay) on "
-            f"{seg.device}; points '{self.resolve_topic_name(p.points_topic)}', poses from "
-            f"{p.pose_source}; publishing {', '.join(self._pubs) or 'nothing'}")
+            f"{seg.device} ({seg.cfg.model.precision}); points "
+            f"'{self.resolve_topic_name(p.points_topic)}', poses from {p.pose_source}; "
+            f"publishing {', '.join(self._pubs) or 'nothing'}")
         self._log_grid()
         if kiss_tf and self._tf_sink is None:
             self.get_logger().info("tf2_ros is not importable: no odom_frame -> base_frame "
@@ -236,7 +237,8 @@ class MotionBEVNode(Node):
         seg = self.segmenter
         report = self.stats.take_period(seg.window_fill)
         info = {"mode": seg.cfg.motion.mode, "model": seg.model_name, "device": str(seg.device),
-                "pose_source": self.params.pose_source, "delay_frames": str(seg.delay_frames),
+                "precision": seg.cfg.model.precision, "pose_source": self.params.pose_source,
+                "delay_frames": str(seg.delay_frames),
                 "points_topic": self.resolve_topic_name(self.params.points_topic)}
         if (spacing := seg.window_spacing_s) is not None:  # 0.1 s is what the model knows
             info["window_spacing_s"] = f"{spacing:.3f}"

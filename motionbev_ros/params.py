@@ -117,10 +117,9 @@ class NodeParams:
         "model.path", "TorchScript model file; empty: the bundled default for the mode")
     device: str = _schema_param("model.device", "torch device")
     precision: str = _schema_param(
-        "model.precision", "float32, or bfloat16: the network under torch autocast (for the "
-        "reference architecture on CPUs with native bf16; measured slower for the width-6 rt "
-        "files, faster for the width-12 delayed one; labels may differ near the decision "
-        "boundary)")
+        "model.precision", "auto: bfloat16 on a CPU with native bf16 (AVX512-BF16 or AMX), "
+        "float32 elsewhere; float32; or bfloat16: the network under torch autocast (labels "
+        "may differ near the decision boundary)")
     moving_threshold: float = _param(
         0.0, "moving probability above which a point is labelled moving; 0: the model file's own "
         "(0.5, the argmax, unless written with motionbev set-threshold; so for every bundled file)",

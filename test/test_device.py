@@ -59,6 +59,7 @@ def test_cuda_segmenter_moves_inputs_to_the_device_and_results_back(monkeypatch,
     monkeypatch.setattr(torch.Tensor, "to", to)
     seg = Segmenter(cfg.with_overrides(model={"device": "cuda"}), path)
     assert seg.device == "cuda" and requested == ["cuda"]
+    assert seg.cfg.model.precision == "float32"   # auto: bfloat16 only on a CPU
     scan = street(frames=1)[0].scan
     (result,) = seg.push(scan)
     n = int((result.label != 255).sum())

@@ -221,7 +221,7 @@ def test_a_file_without_the_split_runs_its_whole_forward(exported, tmp_path):
     """The predictor stages the PointNet when the file has encode_points, else it runs the
     forward at the end; the labels are the same."""
     net, path = exported
-    cfg = config_for_arch(TINY, DELAYED)
+    cfg = config_for_arch(TINY, DELAYED).with_overrides(model={"precision": "float32"})
     old_path = export_model(_ForwardOnly(fold_batchnorm(net)), TINY, cfg, tmp_path / "old.pt",
                             PROVENANCE, fold_bn=False)
     rng = np.random.default_rng(1)
@@ -232,6 +232,20 @@ def test_a_file_without_the_split_runs_its_whole_forward(exported, tmp_path):
     assert staged.encode(proj) is not None and whole.encode(proj) is None
     for a, b in zip(staged.predict(proj, channels), whole.predict(proj, channels), strict=True):
         np.testing.assert_array_equal(a, b)
+
+
+def test_bfloat16_needs_the_staged_network(exported, tmp_path, monkeypatch):
+    """A file's whole forward fails under autocast: auto runs it in float32, an explicit
+    bfloat16 is refused with the way out; a staged file runs in bfloat16 under auto."""
+    net, path = exported
+    monkeypatch.setattr(torch.cpu, "_is_avx512_bf16_supported", lambda: True)
+    cfg = config_for_arch(TINY, DELAYED)
+    old_path = export_model(_ForwardOnly(fold_batchnorm(net)), TINY, cfg, tmp_path / "old.pt",
+                            PROVENANCE, fold_bn=False)
+    assert NetworkPredictor(cfg, path).cfg.model.precision == "bfloat16"
+    assert NetworkPredictor(cfg, old_path).cfg.model.precision == "float32"
+    with pytest.raises(ModelConfigError, match="upgrade-model"):
+        NetworkPredictor(cfg.with_overrides(model={"precision": "bfloat16"}), old_path)
 
 
 def test_set_threshold_changes_only_the_cut_and_the_config_can_override_it(exported, tmp_path):

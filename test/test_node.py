@@ -40,6 +40,7 @@ from sensor_msgs.msg import PointCloud2
 
 from motionbev_core.errors import ModelConfigError
 from motionbev_core.io.pointcloud2 import decode
+from motionbev_core.model.modelfile import resolve_precision
 from motionbev_core.segmenter import bundled_model_path
 from motionbev_core.stamps import stamp_to_ns
 from motionbev_core.transforms import pose_from_xyzrpy
@@ -160,6 +161,7 @@ def test_delayed_diagnostics(delayed_run):
     assert diag["flushed"] == str(DELAY) and diag["window_fill"] == "0"
     assert diag["partial_windows"] == str(K)   # a full-window scan needs 2 * DELAY + 1 in a row
     assert diag["device"] == "cpu" and diag["model"] == "test-tiny" and diag["mode"] == "delayed"
+    assert diag["precision"] == resolve_precision("auto", "cpu")   # the params file's auto
     # the period's mean: 0.7 s for a scan completed by a later one, 0.6 .. 0 for the flushed
     assert 0.0 <= float(diag["stamp_lag_s"]) <= 0.7 + 1e-6
     for key in ("network_ms", "features_ms", "total_ms", "publish_ms", "latency_ms"):

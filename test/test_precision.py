@@ -1,4 +1,5 @@
-"""model.precision: bfloat16 runs the network under torch.autocast."""
+"""model.precision: bfloat16 runs the network under torch.autocast; auto picks it on CPUs with
+native bf16."""
 
 from __future__ import annotations
 
@@ -8,8 +9,9 @@ import torch
 
 from motionbev_core.config import load_preset
 from motionbev_core.errors import ConfigError
+from motionbev_core.model.modelfile import resolve_precision
 from motionbev_core.scan import LABEL_MOVING, Scan
-from motionbev_core.segmenter import Segmenter
+from motionbev_core.segmenter import NetworkPredictor, Segmenter
 from motionbev_core.sim.sequence import simulate_sequence
 
 
@@ -41,3 +43,26 @@ def test_bfloat16_labels_agree_with_float32():
 def test_an_unknown_precision_is_refused():
     with pytest.raises(ConfigError, match="precision"):
         load_preset("hdl64").with_overrides(model={"precision": "float16"})
+
+
+@pytest.mark.parametrize(("avx512_bf16", "amx", "device", "expected"), [
+    (True, False, "cpu", "bfloat16"), (False, True, "cpu", "bfloat16"),
+    (False, False, "cpu", "float32"), (True, True, "cuda", "float32")])
+def test_auto_is_bfloat16_only_on_a_cpu_with_native_bf16(monkeypatch, avx512_bf16, amx, device,
+                                                          expected):
+    monkeypatch.setattr(torch.cpu, "_is_avx512_bf16_supported", lambda: avx512_bf16)
+    monkeypatch.setattr(torch.cpu, "_is_amx_tile_supported", lambda: amx)
+    assert resolve_precision("auto", device) == expected
+    for fixed in ("float32", "bfloat16"):
+        assert resolve_precision(fixed, device) == fixed
+
+
+def test_the_segmenter_reports_the_precision_it_runs(monkeypatch):
+    """The effective config carries auto resolved, and that is what the network runs in."""
+    for native, expected in ((True, "bfloat16"), (False, "float32")):
+        monkeypatch.setattr(torch.cpu, "_is_avx512_bf16_supported", lambda n=native: n)
+        monkeypatch.setattr(torch.cpu, "_is_amx_tile_supported", lambda: False)
+        net = NetworkPredictor(load_preset("hdl64").with_overrides(model={"num_threads": 1}))
+        assert net.cfg.model.precision == expected
+        with net._precision():
+            assert torch.is_autocast_enabled("cpu") is (expected == "bfloat16")

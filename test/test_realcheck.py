@@ -7,16 +7,24 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from helpers.models import TINY_FILE
 from helpers.scenes import street
 from test_baseline import _raw_labels
 from typer.testing import CliRunner
 
 from motionbev_core.cli.main import app
-from motionbev_core.config import load_preset
+from motionbev_core.config import GateConfig, ModelConfig, load_preset
 from motionbev_core.io.recordings import Recording, default_data_root
+from motionbev_core.model.modelfile import config_for_arch, export_model, load_model
+from motionbev_core.model.network import MotionBEVNet
 from motionbev_core.scan import Scan
 from motionbev_core.segmenter import BUNDLED_MODELS
-from motionbev_core.tools.realcheck import baseline_candidate, check, labels_from_folder
+from motionbev_core.tools.realcheck import (
+    baseline_candidate,
+    check,
+    labels_from_folder,
+    model_candidate,
+)
 
 
 @pytest.fixture(scope="module")
@@ -121,3 +129,17 @@ def test_recording_poses_are_the_scans_own_or_one_clear_error(street_recording):
     bare = Recording("bare", "hdl64", [Scan(s.xyz, s.stamp_ns) for s in rec.scans], rec.labels)
     with pytest.raises(DatasetError, match="have no pose"):
         recording_poses(bare)
+
+
+def test_a_model_runs_with_the_node_defaults_for_gate_and_precision(tmp_path: Path):
+    """A file trained under other settings (float32, another gate) is checked as the node runs
+    it: the current default gate and precision, the file's grid and motion."""
+    base = load_preset("hdl64").with_overrides(model={"precision": "float32"},
+                                               gate={"min_share": 0.9})
+    arch = TINY_FILE.replace(motion_channels=base.motion.channels)
+    path = export_model(MotionBEVNet(arch).eval(), arch, config_for_arch(arch, base),
+                        tmp_path / "m.pt", provenance={"test": "untrained"})
+    cfg = model_candidate(path).cfg
+    assert cfg.model.precision == ModelConfig().precision == "auto"
+    assert cfg.gate == GateConfig()
+    assert cfg.grid == load_model(path).cfg.grid

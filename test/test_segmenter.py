@@ -120,7 +120,9 @@ def test_grid_resolution_follows_the_model(segmenter):
 def test_one_bad_intensity_changes_no_other_point(tiny_model, frames):
     """A NaN / Inf / huge intensity once turned every in-grid point static with NaN prob."""
     path = tiny_model("no_delay", arch="motionbev-lite", mask_out_of_grid=True)
-    seg = Segmenter(MotionBEVConfig().with_overrides(motion={"mode": "no_delay"}), path)
+    # float32: in bfloat16 the changed column's tiny effect on its neighbours can flip a rounding
+    seg = Segmenter(MotionBEVConfig().with_overrides(motion={"mode": "no_delay"},
+                                                     model={"precision": "float32"}), path)
     scan = frames[0].scan
 
     def label(bad: float | None):

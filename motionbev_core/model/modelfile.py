@@ -108,6 +108,19 @@ def resolve_device(device: str) -> str:
     return device
 
 
+def native_bf16() -> bool:
+    """Whether this CPU computes bfloat16 natively (AVX512-BF16 or AMX), not by emulation."""
+    return bool(torch.cpu._is_avx512_bf16_supported() or torch.cpu._is_amx_tile_supported())
+
+
+def resolve_precision(precision: str, device: str) -> str:
+    """``model.precision`` on a resolved ``device``: auto is bfloat16 on a CPU with native
+    bf16 and float32 elsewhere (CUDA included); float32 and bfloat16 stay as they are."""
+    if precision != "auto":
+        return precision
+    return "bfloat16" if device == "cpu" and native_bf16() else "float32"
+
+
 def _first_line(exc: BaseException) -> str:
     text = str(exc).strip()
     return text.splitlines()[0] if text else type(exc).__name__

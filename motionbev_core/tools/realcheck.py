@@ -20,7 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from motionbev_core.baseline import baseline_segmenter
-from motionbev_core.config import GateConfig, MotionBEVConfig
+from motionbev_core.config import GateConfig, ModelConfig, MotionBEVConfig
 from motionbev_core.errors import DatasetError
 from motionbev_core.evaluate import MosConfusion
 from motionbev_core.io.recordings import Recording
@@ -43,9 +43,10 @@ class Candidate:
 
 
 def model_candidate(path: Path, name: str | None = None) -> Candidate:
-    """A model file, run under its embedded config; the motion-evidence gate is the pipeline's
-    (the current defaults, as the node runs it), not the file's."""
-    cfg = load_model(path).cfg.with_overrides(gate=GateConfig().model_dump())
+    """A model file, run under its embedded config; the motion-evidence gate and the precision
+    are the pipeline's (the current defaults, as the node runs it), not the file's."""
+    cfg = load_model(path).cfg.with_overrides(gate=GateConfig().model_dump(),
+                                              model={"precision": ModelConfig().precision})
     return Candidate(name or path.stem, cfg, lambda: Segmenter(cfg, model_path=path))
 
 
