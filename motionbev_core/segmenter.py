@@ -169,8 +169,8 @@ class NetworkPredictor:
                 return "float32"
             raise ModelConfigError(
                 f"model.precision 'bfloat16' needs the staged network on a CPU; {path} on "
-                f"{self.device} runs its whole forward (use float32 or auto, or re-script the "
-                f"file: motionbev upgrade-model)")
+                f"{self.device} runs its whole forward (use float32 or auto; a file without "
+                f"column_logits is re-scripted by motionbev upgrade-model)")
         return precision
 
     def _precision(self) -> torch.autocast:
