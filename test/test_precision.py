@@ -57,7 +57,7 @@ def test_auto_is_bfloat16_only_on_a_cpu_with_native_bf16(monkeypatch, avx512_bf1
         assert resolve_precision(fixed, device) == fixed
 
 
-def test_the_segmenter_reports_the_precision_it_runs(monkeypatch):
+def test_the_network_predictor_reports_the_precision_it_runs(monkeypatch):
     """The effective config carries auto resolved, and that is what the network runs in."""
     for native, expected in ((True, "bfloat16"), (False, "float32")):
         monkeypatch.setattr(torch.cpu, "_is_avx512_bf16_supported", lambda n=native: n)
