@@ -112,7 +112,8 @@ class NetworkPredictor:
         self.name = self.model.arch.name
         self._dev = torch.device(self.device)
         self._staged = self.device == "cpu" and hasattr(self.model.module, "column_logits")
-        precision = self._precision_for(cfg.model.precision, path)
+        precision = resolve_precision(cfg.model.precision, self.device,
+                                      whole_forward=not self._staged, source=str(path))
         # the effective config: the model's geometry, the precision in use (auto resolved)
         self.cfg = with_model_geometry(cfg, self.model.cfg).with_overrides(
             model={"precision": precision})
@@ -158,20 +159,6 @@ class NetworkPredictor:
             prob = torch.sigmoid(margin)          # = softmax(logits)[:, 1]
             pred = (margin > self._margin_cut).to(torch.uint8)  # 0.5: argmax, ties static
         return pred.cpu().numpy(), prob.cpu().numpy()
-
-    def _precision_for(self, requested: str, path: str | Path) -> str:
-        """``model.precision`` resolved: bfloat16 needs the staged path (a CPU and a file that
-        exports ``column_logits``), since a file's whole forward fails under autocast; auto
-        falls back to float32 there."""
-        precision = resolve_precision(requested, self.device)
-        if precision == "bfloat16" and not self._staged:
-            if requested == "auto":
-                return "float32"
-            raise ModelConfigError(
-                f"model.precision 'bfloat16' needs the staged network on a CPU; {path} on "
-                f"{self.device} runs its whole forward (use float32 or auto; a file without "
-                f"column_logits is re-scripted by motionbev upgrade-model)")
-        return precision
 
     def _precision(self) -> torch.autocast:
         """``model.precision``: bfloat16 runs the network under autocast, float32 as it is."""

@@ -113,12 +113,23 @@ def native_bf16() -> bool:
     return bool(torch.cpu._is_avx512_bf16_supported() or torch.cpu._is_amx_tile_supported())
 
 
-def resolve_precision(precision: str, device: str) -> str:
+def resolve_precision(precision: str, device: str, whole_forward: bool = False,
+                      source: str = "the model file") -> str:
     """``model.precision`` on a resolved ``device``: auto is bfloat16 on a CPU with native
-    bf16 and float32 elsewhere (CUDA included); float32 and bfloat16 stay as they are."""
-    if precision != "auto":
-        return precision
-    return "bfloat16" if device == "cpu" and native_bf16() else "float32"
+    bf16 and float32 elsewhere (CUDA included); float32 and bfloat16 stay as they are.
+
+    ``whole_forward``: the network runs the file's whole forward (on CUDA, or a file without
+    ``column_logits``), which fails under bfloat16 autocast: auto is then float32 and an
+    explicit bfloat16 is refused."""
+    if precision == "auto":
+        bf16 = device == "cpu" and not whole_forward and native_bf16()
+        return "bfloat16" if bf16 else "float32"
+    if precision == "bfloat16" and whole_forward:
+        raise ModelConfigError(
+            f"model.precision 'bfloat16' needs the staged network on a CPU; {source} on "
+            f"{device} runs its whole forward (use float32 or auto; a file without "
+            f"column_logits is re-scripted by motionbev upgrade-model)")
+    return precision
 
 
 def _first_line(exc: BaseException) -> str:
