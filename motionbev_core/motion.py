@@ -38,6 +38,7 @@ from motionbev_core.motion_kernels import (
     network_keys,
     point_major_into,
     reference_keys,
+    residual_into,
     span_into,
     spans_of,
     transform_points,
@@ -218,11 +219,9 @@ class MotionWindow:
         geo = self.geometry
         if geo.num_cells >= 2**31 - 1:
             raise ConfigError(f"motion image of {geo.num_cells} cells: the keys are int32")
-        n_range = geo.shape[geo.range_axis]
-        rank = np.arange(n_range, 0, -1, dtype=np.int32) if geo.far_first else \
-            np.arange(1, n_range + 1, dtype=np.int32)
-        # n - (position of each cell along its row counted from the far end), broadcastable
-        self._near_rank = rank.reshape([-1 if a == geo.range_axis else 1 for a in (0, 1)])
+        # the residual's thresholds in float32, as numpy's scalar rules compare them
+        self._limits = np.array([motion.min_height, motion.max_height, motion.ratio],
+                                dtype=np.float32)
         self._delayed = motion.mode == "delayed"
         self._causal = CausalChannels(motion.n_last, motion.n_prev) \
             if motion.mode == "causal" else None
@@ -334,25 +333,10 @@ class MotionWindow:
 
     def _residual(self, minuend: np.ndarray, subtrahend: np.ndarray) -> np.ndarray:
         """``minuend - subtrahend`` where the minuend is a significant height, else 0."""
-        cfg = self.cfg
-        cells = np.flatnonzero((minuend >= cfg.min_height) & (minuend <= cfg.max_height))
-        top, bottom = minuend[cells], subtrahend[cells]
-        keep = cfg.ratio * top >= bottom
-        if cfg.occlusion:
-            keep &= ~self._occluded(subtrahend)[cells]
-        out = np.zeros_like(minuend)
-        out[cells[keep]] = (top - bottom)[keep]
+        geo, out = self.geometry, np.empty_like(minuend)
+        residual_into(minuend, subtrahend, geo.shape[0], geo.shape[1], geo.range_axis,
+                      geo.far_first, self._limits, self.cfg.occlusion, out)
         return out
-
-    def _occluded(self, span: np.ndarray) -> np.ndarray:
-        """bool [cells + 1]: cells farther than the farthest non-zero span of their row."""
-        geo = self.geometry
-        image = span[:-1].reshape(geo.shape)
-        # (n - rank) of the farthest occupied cell, 0 for an empty row
-        reach = np.multiply(image != 0, self._near_rank).max(axis=geo.range_axis, keepdims=True)
-        mask = np.zeros(span.shape, dtype=bool)
-        np.greater(self._near_rank, reach, out=mask[:-1].reshape(geo.shape))
-        return mask
 
 
 def _transform(transform: np.ndarray, xyz: np.ndarray) -> np.ndarray:

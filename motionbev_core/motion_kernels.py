@@ -69,8 +69,9 @@ def network_keys(x: np.ndarray, y: np.ndarray, z: np.ndarray, phi: np.ndarray,
     r_off, p_off, r_scale, p_scale, tol = fast[0], fast[1], fast[2], fast[3], fast[4]
     cap = np.float32(2.0**30)
     width, key_out = np.int32(phi_bins), np.int32(outside)
-    near = False
-    for i in range(len(x)):          # branch-free; int32 truncation (packed conversions)
+    # branch-free, no reduction in the loop (a flag or-ed per point stops vectorisation:
+    # 5x slower); int32 truncation (packed conversions)
+    for i in range(len(x)):
         rho = np.sqrt(x[i] * x[i] + y[i] * y[i])
         valid = (r_lo <= rho) & (rho <= r_hi) & (z_lo <= z[i]) & (z[i] <= z_hi)
         valid &= (p_lo <= phi[i]) & (phi[i] <= p_hi)
@@ -80,16 +81,12 @@ def network_keys(x: np.ndarray, y: np.ndarray, z: np.ndarray, phi: np.ndarray,
         # a fraction below tol (negative coordinates included) is within float32 error of
         # an edge: key -1 marks the point for the float64 pass
         edge = valid & ((u - np.float32(i_u) < tol) | (v - np.float32(i_v) < tol))
-        near |= edge
         out[i] = np.int32(-1) if edge else i_u * width + i_v if valid else key_out
-    if not near:
-        return
-    for i in range(len(x)):
-        if out[i] < 0:
-            rho = np.float64(np.sqrt(x[i] * x[i] + y[i] * y[i]))
-            p = min(max(np.float64(phi[i]), exact[1]), exact[2])
-            out[i] = (int(np.floor((rho - exact[0]) / exact[3])) * phi_bins
-                      + int(np.floor((p - exact[1]) / exact[4])))
+    for i in np.flatnonzero(out < 0):   # (a branch per point in a loop: 3x slower than this)
+        rho = np.float64(np.sqrt(x[i] * x[i] + y[i] * y[i]))
+        p = min(max(np.float64(phi[i]), exact[1]), exact[2])
+        out[i] = (int(np.floor((rho - exact[0]) / exact[3])) * phi_bins
+                  + int(np.floor((p - exact[1]) / exact[4])))
 
 
 @numba.njit(**JIT_OPTIONS)
@@ -131,6 +128,42 @@ def span_into(keys: np.ndarray, z: np.ndarray, bounds: np.ndarray) -> None:
 
 
 @numba.njit(**JIT_OPTIONS)
+def residual_into(minuend: np.ndarray, subtrahend: np.ndarray, rows: int, cols: int,
+                  range_axis: int, far_first: bool, limits: np.ndarray, occlusion: bool,
+                  out: np.ndarray) -> None:
+    """out = minuend - subtrahend (float32 [rows * cols + 1] height spans, the last cell
+    outside the image) where the minuend lies in [low, high] and ratio * minuend >= subtrahend
+    (``limits`` float32: low, high, ratio), and, with ``occlusion``, an image cell is not
+    farther than the farthest non-zero subtrahend cell of its angular line (range varies along
+    ``range_axis``; index 0 is the far end when ``far_first``); 0 elsewhere. One pass for the
+    line limits and one for the cells, where numpy took a dozen."""
+    low, high, ratio = limits[0], limits[1], limits[2]
+    n_range = rows if range_axis == 0 else cols
+    lines = cols if range_axis == 0 else rows
+    nearest_far = np.full(lines, n_range, dtype=np.int32)   # far-first: smallest index
+    farthest = np.full(lines, -1, dtype=np.int32)           # near-first: largest index
+    if occlusion:
+        for r in range(rows):
+            for c in range(cols):
+                if subtrahend[r * cols + c] != 0:
+                    line, pos = (c, r) if range_axis == 0 else (r, c)
+                    nearest_far[line] = min(nearest_far[line], pos)
+                    farthest[line] = max(farthest[line], pos)
+    for r in range(rows):
+        for c in range(cols):
+            k = r * cols + c
+            top, bottom = minuend[k], subtrahend[k]
+            keep = (top >= low) & (top <= high) & (ratio * top >= bottom)
+            if occlusion:
+                line, pos = (c, r) if range_axis == 0 else (r, c)
+                keep &= pos >= nearest_far[line] if far_first else pos <= farthest[line]
+            out[k] = top - bottom if keep else np.float32(0)
+    top, bottom = minuend[rows * cols], subtrahend[rows * cols]   # outside: never occluded
+    keep = (top >= low) & (top <= high) & (ratio * top >= bottom)
+    out[rows * cols] = top - bottom if keep else np.float32(0)
+
+
+@numba.njit(**JIT_OPTIONS)
 def spans_of(bounds: np.ndarray, out: np.ndarray) -> None:
     """out[k] = max z - min z of cell k from its ``span_into`` bounds, 0 where empty; the last
     cell (points outside the image) is 0."""
@@ -150,6 +183,8 @@ def warm_up() -> None:
                  4, 16, keys)
     span_into(keys, xyz[2], np.zeros((17, 2), np.float32))
     spans_of(np.zeros((17, 2), np.float32), np.zeros(17, np.float32))
+    residual_into(np.zeros(17, np.float32), np.zeros(17, np.float32), 4, 4, 0, False,
+                  np.zeros(3, np.float32), True, np.zeros(17, np.float32))
     transform_points(np.zeros((3, 4), np.float32), xyz, np.empty_like(xyz))
     gather_into(np.zeros(17, np.float32), keys, np.zeros(4, np.float32))
     point_major_into(np.zeros((2, 4), np.float32), np.zeros((4, 2), np.float32))

@@ -12,6 +12,7 @@ from motionbev_core.config import GridConfig, MotionConfig
 from motionbev_core.errors import ConfigError, PoseError, ScanError
 from motionbev_core.grid import PolarGrid
 from motionbev_core.motion import MotionWindow
+from motionbev_core.motion_kernels import residual_into
 
 SHARED = Path(__file__).resolve().parents[1].parent / "shared"
 FIXTURE = SHARED / "reference" / "motion_fixture.npz"
@@ -121,6 +122,38 @@ def test_max_height_on_network_grid() -> None:
         tall = np.array([[10.0, 0.0, top], [10.0, 0.0, bottom]], np.float32)
         channels = run(rule_frames(tall, wall), feature_grid="network")
         assert channels[0][:, 7].any() == kept
+
+
+@pytest.mark.parametrize("grid", GRIDS)
+def test_residual_kernel_follows_the_rule_cell_by_cell(grid: str) -> None:
+    """The compiled residual against the rule written out in numpy, on random height spans
+    with values at the thresholds and at the ratio, and lines left empty."""
+    cfg = MotionConfig(feature_grid=grid)
+    geo = MotionWindow(cfg, GridConfig()).geometry
+    rng = np.random.default_rng(3)
+    size = geo.num_cells + 1
+    values = np.float32([0.4, np.nextafter(np.float32(0.4), 0), 4.0, 4.0000005, 2.0, 1.0, 3.3])
+    minuend = (rng.choice(values, size) * (rng.random(size) < 0.5)).astype(np.float32)
+    subtrahend = np.where(rng.random(size) < 0.5, np.float32(cfg.ratio) * minuend,
+                          rng.choice(values, size) * (rng.random(size) < 0.1)).astype(np.float32)
+    image = subtrahend[:-1].reshape(geo.shape)
+    image[: geo.shape[0] // 8] = 0      # whole lines empty, whichever axis is the range
+    image[:, : geo.shape[1] // 8] = 0
+    got = np.empty_like(minuend)
+    residual_into(minuend, subtrahend, *geo.shape, geo.range_axis, geo.far_first,
+                  np.float32([cfg.min_height, cfg.max_height, cfg.ratio]), True, got)
+
+    along = np.moveaxis(image != 0, geo.range_axis, -1)          # [lines, range]
+    along = along[:, ::-1] if geo.far_first else along          # index 0: nearest
+    n = along.shape[1]
+    farthest = np.where(along.any(axis=1), n - 1 - np.argmax(along[:, ::-1], axis=1), -1)
+    occluded = np.arange(n)[None, :] > farthest[:, None]
+    occluded = occluded[:, ::-1] if geo.far_first else occluded
+    occluded = np.append(np.moveaxis(occluded, -1, geo.range_axis).reshape(-1), False)
+    keep = ((minuend >= np.float32(cfg.min_height)) & (minuend <= np.float32(cfg.max_height))
+            & (np.float32(cfg.ratio) * minuend >= subtrahend) & ~occluded)
+    assert 0 < keep.sum() < (minuend > 0).sum()
+    np.testing.assert_array_equal(got, np.where(keep, minuend - subtrahend, np.float32(0)))
 
 
 # --- geometry -----------------------------------------------------------------------------
