@@ -82,10 +82,10 @@ def network_keys(x: np.ndarray, y: np.ndarray, z: np.ndarray, phi: np.ndarray,
         # an edge: key -1 marks the point for the float64 pass
         edge = valid & ((u - np.float32(i_u) < tol) | (v - np.float32(i_v) < tol))
         out[i] = np.int32(-1) if edge else i_u * width + i_v if valid else key_out
-    for i in np.flatnonzero(out < 0):   # (a branch per point in a loop: 3x slower than this)
-        rho = np.float64(np.sqrt(x[i] * x[i] + y[i] * y[i]))
-        p = min(max(np.float64(phi[i]), exact[1]), exact[2])
-        out[i] = (int(np.floor((rho - exact[0]) / exact[3])) * phi_bins
+    for j in np.flatnonzero(out < 0):   # (a branch per point in a loop: 3x slower than this)
+        rho = np.float64(np.sqrt(x[j] * x[j] + y[j] * y[j]))
+        p = min(max(np.float64(phi[j]), exact[1]), exact[2])
+        out[j] = (int(np.floor((rho - exact[0]) / exact[3])) * phi_bins
                   + int(np.floor((p - exact[1]) / exact[4])))
 
 
