@@ -136,27 +136,39 @@ def residual_into(minuend: np.ndarray, subtrahend: np.ndarray, rows: int, cols: 
     (``limits`` float32: low, high, ratio), and, with ``occlusion``, an image cell is not
     farther than the farthest non-zero subtrahend cell of its angular line (range varies along
     ``range_axis``; index 0 is the far end when ``far_first``); 0 elsewhere. One pass for the
-    line limits and one for the cells, where numpy took a dozen."""
+    line limits (from the far end, stopping where it can) and one for the cells, where numpy
+    took a dozen."""
     low, high, ratio = limits[0], limits[1], limits[2]
     n_range = rows if range_axis == 0 else cols
-    lines = cols if range_axis == 0 else rows
-    nearest_far = np.full(lines, n_range, dtype=np.int32)   # far-first: smallest index
-    farthest = np.full(lines, -1, dtype=np.int32)           # near-first: largest index
-    if occlusion:
+    # per angular line, the farthest occupied cell as its distance from the far end (n_range
+    # for an empty line); a cell nearer to the far end than that is occluded
+    reach = np.full(cols if range_axis == 0 else rows, 0 if not occlusion else n_range,
+                    dtype=np.int32)
+    if occlusion and range_axis == 1:       # lines are rows: stop at the first occupied cell
         for r in range(rows):
+            for d in range(cols):
+                if subtrahend[r * cols + (d if far_first else cols - 1 - d)] != 0:
+                    reach[r] = d
+                    break
+    elif occlusion:                         # lines are columns: rows from the far end
+        unset = cols
+        for d in range(rows):
+            base = (d if far_first else rows - 1 - d) * cols
             for c in range(cols):
-                if subtrahend[r * cols + c] != 0:
-                    line, pos = (c, r) if range_axis == 0 else (r, c)
-                    nearest_far[line] = min(nearest_far[line], pos)
-                    farthest[line] = max(farthest[line], pos)
+                if reach[c] == n_range and subtrahend[base + c] != 0:
+                    reach[c] = d
+                    unset -= 1
+            if unset == 0:
+                break
     for r in range(rows):
         for c in range(cols):
             k = r * cols + c
             top, bottom = minuend[k], subtrahend[k]
-            keep = (top >= low) & (top <= high) & (ratio * top >= bottom)
-            if occlusion:
-                line, pos = (c, r) if range_axis == 0 else (r, c)
-                keep &= pos >= nearest_far[line] if far_first else pos <= farthest[line]
+            if range_axis == 0:
+                near = (r if far_first else rows - 1 - r) >= reach[c]
+            else:
+                near = (c if far_first else cols - 1 - c) >= reach[r]
+            keep = (top >= low) & (top <= high) & (ratio * top >= bottom) & near
             out[k] = top - bottom if keep else np.float32(0)
     top, bottom = minuend[rows * cols], subtrahend[rows * cols]   # outside: never occluded
     keep = (top >= low) & (top <= high) & (ratio * top >= bottom)
