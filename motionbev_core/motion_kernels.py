@@ -69,8 +69,8 @@ def network_keys(x: np.ndarray, y: np.ndarray, z: np.ndarray, phi: np.ndarray,
     r_off, p_off, r_scale, p_scale, tol = fast[0], fast[1], fast[2], fast[3], fast[4]
     cap = np.float32(2.0**30)
     width, key_out = np.int32(phi_bins), np.int32(outside)
-    # branch-free, no reduction in the loop (a flag or-ed per point stops vectorisation:
-    # 5x slower); int32 truncation (packed conversions)
+    # branch-free, no reduction in the loop (a flag or-ed per point made it 5x slower);
+    # int32 truncation (packed conversions)
     for i in range(len(x)):
         rho = np.sqrt(x[i] * x[i] + y[i] * y[i])
         valid = (r_lo <= rho) & (rho <= r_hi) & (z_lo <= z[i]) & (z[i] <= z_hi)
@@ -82,7 +82,7 @@ def network_keys(x: np.ndarray, y: np.ndarray, z: np.ndarray, phi: np.ndarray,
         # an edge: key -1 marks the point for the float64 pass
         edge = valid & ((u - np.float32(i_u) < tol) | (v - np.float32(i_v) < tol))
         out[i] = np.int32(-1) if edge else i_u * width + i_v if valid else key_out
-    for j in np.flatnonzero(out < 0):   # (a branch per point in a loop: 3x slower than this)
+    for j in np.flatnonzero(out < 0):   # (a branch per point over all of them: 5x slower)
         rho = np.float64(np.sqrt(x[j] * x[j] + y[j] * y[j]))
         p = min(max(np.float64(phi[j]), exact[1]), exact[2])
         out[j] = (int(np.floor((rho - exact[0]) / exact[3])) * phi_bins
