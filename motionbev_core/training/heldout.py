@@ -44,6 +44,8 @@ from motionbev_core.training.simdata import MANIFEST
 BANDS = ((0.0, 10.0), (10.0, 20.0), (20.0, 30.0), (30.0, 50.0), (50.0, np.inf))
 GROUPS = {"car": (CAR,), "large": (BUS, TRUCK), "two-wheeler": (BICYCLIST, MOTORCYCLIST),
           "person": (PERSON,)}
+# what the command line prints of every tally
+SUMMARY_KEYS = ["all", *(f"all|{lo:g}-{hi:g} m" for lo, hi in BANDS), "all|large < 10 m"]
 _GROUP_OF = np.full(1 << 16, -1, np.int8)
 for _k, _ids in enumerate(GROUPS.values()):
     for _id in _ids:
@@ -98,6 +100,12 @@ class Tally:
     def iou(self, key: str) -> float | None:
         tp, fp, fn = self.counts[key]
         return None if tp + fp + fn == 0 else float(tp / (tp + fp + fn))
+
+    def line(self, keys: list[str]) -> str:
+        """IoU % of each key on one line (the ``all|`` prefix dropped)."""
+        ious = ((key.removeprefix("all|"), self.iou(key)) for key in keys)
+        return "  ".join(f"{key}: n/a" if iou is None else f"{key}: {100 * iou:.1f}"
+                         for key, iou in ious)
 
     def summary(self) -> dict[str, dict[str, float | int | None]]:
         out = {}
@@ -173,13 +181,9 @@ def main(argv: list[str] | None = None) -> None:
                           "false_moving_per_frame": t.counts["all"][1] / t.frames,
                           "scores": t.summary()} for k, t in tallies.items()}
             args.out.write_text(json.dumps(report, indent=1))
+    keys = [*SUMMARY_KEYS, "all|large", "all|car"]
     for k, t in sorted(tallies.items()):
-        keys = ["all", *(f"all|{lo:g}-{hi:g} m" for lo, hi in BANDS), "all|large < 10 m",
-                "all|large", "all|car"]
-        ious = {key: t.iou(key) for key in keys}
-        print(k, "  ".join(f"{key}: n/a" if iou is None else
-                            f"{key.removeprefix('all|')}: {100 * iou:.1f}"
-                            for key, iou in ious.items()))
+        print(k, t.line(keys))
 
 
 if __name__ == "__main__":
