@@ -23,6 +23,7 @@ from motionbev_core.errors import CheckpointError, ConfigError, DatasetError
 from motionbev_core.grid import PolarGrid
 from motionbev_core.io.semantickitti import MOS_IGNORE, MOS_MOVING, MOS_STATIC, write_sequence
 from motionbev_core.model.modelfile import load_model
+from motionbev_core.sim.classes import CAR, MOVING_CLASS, PERSON
 from motionbev_core.training import data as data_module
 from motionbev_core.training import load_train_config, train, train_config_from_dict
 from motionbev_core.training.augment import RigidAugment, sample_augment
@@ -30,7 +31,7 @@ from motionbev_core.training.config import AugmentConfig
 from motionbev_core.training.data import FrameData, FrameRef, MosDataset, compute_sequence
 from motionbev_core.training.distributed import init_distributed
 from motionbev_core.training.loop import lr_at
-from motionbev_core.training.losses import lovasz_softmax
+from motionbev_core.training.losses import MosLoss, lovasz_softmax
 from motionbev_core.training.targets import IGNORE, inverse_sqrt_weights, voxel_targets
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -73,6 +74,54 @@ def test_voxel_majority_vote_ignores_unlabelled_and_ties_go_to_moving():
     assert vt.representative.tolist() == [3, 10, 0, 6, 5]
     assert vt.point_target.tolist() == [1, 1, 1, 0, 0, IGNORE, 1, 1, 1, 1, 0, 0]
     assert vt.class_counts().tolist() == [2, 2]
+
+
+def test_a_moving_voxel_weighs_as_its_heaviest_moving_point_and_other_voxels_weigh_one():
+    s, m = MOS_STATIC, MOS_MOVING
+    keys = np.array([1, 1, 1, 4, 4, 4, 6, 6, 8])
+    mos = np.array([m, m, s, m, s, s, m, m, s], dtype=np.uint8)
+    weight = np.array([3.0, 1.0, 9.0, 5.0, 1.0, 1.0, 0.5, 0.5, 7.0])
+    vt = voxel_targets(keys, mos, weight)
+    # voxel 1 moving (3 over its moving points; the static point's 9 is not counted); voxel 4
+    # static (its moving minority's 5 is not counted); voxel 6 moving at 0.5; voxel 8 static
+    assert vt.target.tolist() == [1, 0, 1, 0]
+    assert vt.weight.tolist() == [3.0, 1.0, 0.5, 1.0]
+    assert voxel_targets(keys, mos).weight.tolist() == [1.0] * 4
+
+
+def test_voxel_weights_scale_the_cross_entropy_and_ones_change_nothing():
+    torch.manual_seed(0)
+    logits, target = torch.randn(50, 2), torch.randint(0, 2, (50,))
+    target[3] = IGNORE
+    class_w = torch.tensor([0.5, 1.5])
+    loss = MosLoss(class_w, ce_weight=1.0, lovasz_weight=0.0)
+    plain = loss(logits, target).ce
+    assert loss(logits, target, torch.ones(50)).ce.item() == pytest.approx(plain.item(), rel=1e-6)
+    weight = torch.rand(50) + 0.5
+    valid = target != IGNORE
+    w = weight[valid] * class_w[target[valid]]
+    nll = torch.nn.functional.cross_entropy(logits[valid], target[valid], reduction="none")
+    assert loss(logits, target, weight).ce.item() == pytest.approx(
+        float((nll * w).sum() / w.sum()), rel=1e-6)
+
+
+def test_group_weights_reach_the_moving_voxels_of_that_group_only():
+    rng = np.random.default_rng(4)
+    m = 3000
+    points = np.column_stack([rng.uniform(-30, 30, (m, 2)), rng.uniform(-2, 1, m),
+                              rng.random(m)]).astype(np.float32)
+    labels = rng.choice(np.array([40, MOVING_CLASS[PERSON], MOVING_CLASS[CAR]], np.uint32), m)
+    frame = FrameRef("00", "000000", data=FrameData(points, labels, np.ones((m, 8), np.float32)))
+    runtime = load_train_config_default().runtime_config()
+    sample = MosDataset([frame], runtime, AugmentConfig(enabled=False),
+                        group_weights={"person": 4.0})[0]
+    rep_label = labels[np.flatnonzero(sample.keep)[sample.representative]]
+    moving = sample.target == 1
+    # a voxel's first point is a person and the voxel moving -> weight 4 (its heaviest point)
+    assert set(sample.weight[moving & (rep_label == MOVING_CLASS[PERSON])].tolist()) == {4.0}
+    assert set(sample.weight[~moving].tolist()) == {1.0}
+    assert (sample.weight[moving & (rep_label == MOVING_CLASS[CAR])] >= 1.0).all()
+    assert set(MosDataset([frame], runtime, AugmentConfig(enabled=False))[0].weight) == {1.0}
 
 
 def test_class_weights_are_inverse_sqrt_frequency_with_mean_one():

@@ -2,6 +2,10 @@
 
 from __future__ import annotations
 
+from typing import Literal
+
+import numpy as np
+
 # Static scenery.
 ROAD, PARKING, SIDEWALK, BUILDING, FENCE, OTHER_STRUCTURE = 40, 44, 48, 50, 51, 52
 VEGETATION, TRUNK, TERRAIN, POLE, TRAFFIC_SIGN = 70, 71, 72, 80, 81
@@ -11,3 +15,19 @@ PERSON, BICYCLIST = 30, 31
 MOVING_CLASS = {CAR: 252, BICYCLIST: 253, PERSON: 254, MOTORCYCLIST: 255, BUS: 257, TRUCK: 258}
 LARGE_VEHICLES = (BUS, TRUCK)
 MOVING_SPEED = 0.2  # m/s; slower agents are labelled static, as SemanticKITTI does
+
+# Road-user groups that scores are split by and training can weight: cars and vans, large
+# vehicles, two-wheelers, people (static and moving ids alike).
+RoadUserGroup = Literal["car", "large", "two-wheeler", "person"]
+ROAD_USER_GROUPS: dict[RoadUserGroup, tuple[int, ...]] = {
+    "car": (CAR,), "large": LARGE_VEHICLES, "two-wheeler": (BICYCLIST, MOTORCYCLIST),
+    "person": (PERSON,)}
+_GROUP_OF = np.full(1 << 16, -1, np.int8)
+for _k, _ids in enumerate(ROAD_USER_GROUPS.values()):
+    for _id in _ids:
+        _GROUP_OF[[_id, MOVING_CLASS[_id]]] = _k
+
+
+def road_user_group(raw: np.ndarray) -> np.ndarray:
+    """int8 [M]: each raw label's index in ROAD_USER_GROUPS, -1 for none."""
+    return _GROUP_OF[np.asarray(raw).astype(np.uint32) & 0xFFFF]

@@ -15,6 +15,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_valida
 from motionbev_core.config import MotionBEVConfig, from_dict, load_preset, read_yaml_mapping
 from motionbev_core.errors import ConfigError
 from motionbev_core.model.arch import ArchConfig, get_preset
+from motionbev_core.sim.classes import RoadUserGroup
 
 
 class _Strict(BaseModel):
@@ -104,6 +105,15 @@ class LossConfig(_Strict):
     ce_weight: float = Field(1.0, ge=0)
     lovasz_weight: float = Field(1.0, ge=0)
     class_weights: Literal["inverse_sqrt", "none"] = "inverse_sqrt"
+    # The cross-entropy weight of a moving voxel by the road-user group of its moving points
+    # (the largest weight among them; ``sim.classes.ROAD_USER_GROUPS``), 1 for groups not named.
+    group_weights: dict[RoadUserGroup, float] = {}
+
+    @model_validator(mode="after")
+    def _check(self) -> LossConfig:
+        if any(w <= 0 for w in self.group_weights.values()):
+            raise ValueError("loss.group_weights must be > 0")
+        return self
 
 
 class TrainConfig(_Strict):

@@ -16,7 +16,7 @@ from __future__ import annotations
 import hashlib
 import json
 import os
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterator, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -29,6 +29,7 @@ from motionbev_core.grid import PolarGrid
 from motionbev_core.io.semantickitti import MOS_MOVING, MOS_STATIC, KittiSequence, mos_classes
 from motionbev_core.motion import MotionWindow, is_time_jump
 from motionbev_core.scan import finite_rows
+from motionbev_core.sim.classes import ROAD_USER_GROUPS, RoadUserGroup, road_user_group
 from motionbev_core.training.augment import sample_augment, sample_blank_mask, sample_intensity
 from motionbev_core.training.config import AugmentConfig
 from motionbev_core.training.targets import NUM_CLASSES, voxel_targets
@@ -211,6 +212,7 @@ class Sample:
     index: np.ndarray        # int64 [K, 3]
     representative: np.ndarray  # int64 [V]: one point per occupied voxel (into the K rows)
     target: np.ndarray       # int64 [V]
+    weight: np.ndarray       # float32 [V]: the voxels' loss weights
     keep: np.ndarray         # bool [M]: which of the scan's points are the K rows
     labels: np.ndarray       # uint32 [M]: raw labels of all (finite) points
     xyz: np.ndarray          # float32 [M, 3]: the (augmented) points, for range bands
@@ -226,25 +228,32 @@ class Batch:
     batch_index: torch.Tensor
     representative: torch.Tensor
     target: torch.Tensor
+    weight: torch.Tensor
     batch_size: int
     samples: list[Sample] = field(default_factory=list)
 
     def to(self, device: torch.device) -> Batch:
         tensors = {k: getattr(self, k).to(device, non_blocking=True) for k in
-                   ("features", "motion", "index", "batch_index", "representative", "target")}
+                   ("features", "motion", "index", "batch_index", "representative", "target",
+                    "weight")}
         return Batch(**tensors, batch_size=self.batch_size, samples=self.samples)
 
 
 class MosDataset(torch.utils.data.Dataset):
-    """Scans of several sequences; augmentation is drawn from (seed, epoch, item)."""
+    """Scans of several sequences; augmentation is drawn from (seed, epoch, item);
+    ``group_weights``: the loss weight of moving voxels by road-user group (``LossConfig``)."""
 
     def __init__(self, frames: list[FrameRef], runtime: MotionBEVConfig,
-                 augment: AugmentConfig | None = None, seed: int = 0) -> None:
+                 augment: AugmentConfig | None = None, seed: int = 0,
+                 group_weights: Mapping[RoadUserGroup, float] | None = None) -> None:
         self.frames = frames
         self.grid = PolarGrid(runtime.grid)
         self.augment = augment
         self.seed = seed
         self.epoch = 0
+        # indexed by road_user_group + 1 (0: no group)
+        self._group_weight = None if not group_weights else np.array(
+            [1.0, *(group_weights.get(g, 1.0) for g in ROAD_USER_GROUPS)], np.float32)
 
     def set_epoch(self, epoch: int) -> None:
         self.epoch = epoch
@@ -270,9 +279,12 @@ class MosDataset(torch.utils.data.Dataset):
         if blank is not None:
             motion = np.where(blank[:, None], np.float32(0), motion)
             mos = np.where(blank[keep] & (mos == MOS_MOVING), MOS_STATIC, mos).astype(mos.dtype)
-        targets = voxel_targets(proj.voxel_key[keep], mos)
+        point_weight = None if self._group_weight is None else \
+            self._group_weight[road_user_group(data.labels[keep]) + 1]
+        targets = voxel_targets(proj.voxel_key[keep], mos, point_weight)
         return Sample(proj.features[keep], motion[keep], proj.index[keep],
-                      targets.representative, targets.target, keep, data.labels, xyz)
+                      targets.representative, targets.target, targets.weight, keep, data.labels,
+                      xyz)
 
 
 def collate(samples: list[Sample]) -> Batch:
@@ -287,4 +299,4 @@ def collate(samples: list[Sample]) -> Batch:
         batch_index=torch.from_numpy(np.repeat(np.arange(len(samples), dtype=np.int64), sizes)),
         representative=torch.from_numpy(np.concatenate(
             [s.representative + o for s, o in zip(samples, offsets, strict=True)])),
-        target=cat("target"), batch_size=len(samples), samples=samples)
+        target=cat("target"), weight=cat("weight"), batch_size=len(samples), samples=samples)

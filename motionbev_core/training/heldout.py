@@ -30,27 +30,12 @@ from motionbev_core.errors import DatasetError
 from motionbev_core.io.semantickitti import MOS_MOVING, MOS_STATIC, KittiSequence, mos_classes
 from motionbev_core.scan import LABEL_MOVING, LABEL_UNKNOWN
 from motionbev_core.segmenter import NetworkPredictor, Segmenter
-from motionbev_core.sim.classes import (
-    BICYCLIST,
-    BUS,
-    CAR,
-    MOTORCYCLIST,
-    MOVING_CLASS,
-    PERSON,
-    TRUCK,
-)
+from motionbev_core.sim.classes import ROAD_USER_GROUPS, road_user_group
 from motionbev_core.training.simdata import MANIFEST
 
 BANDS = ((0.0, 10.0), (10.0, 20.0), (20.0, 30.0), (30.0, 50.0), (50.0, np.inf))
-GROUPS = {"car": (CAR,), "large": (BUS, TRUCK), "two-wheeler": (BICYCLIST, MOTORCYCLIST),
-          "person": (PERSON,)}
 # what the command line prints of every tally
 SUMMARY_KEYS = ["all", *(f"all|{lo:g}-{hi:g} m" for lo, hi in BANDS), "all|large < 10 m"]
-_GROUP_OF = np.full(1 << 16, -1, np.int8)
-for _k, _ids in enumerate(GROUPS.values()):
-    for _id in _ids:
-        _GROUP_OF[_id] = _k
-        _GROUP_OF[MOVING_CLASS[_id]] = _k
 
 
 class _Tee:
@@ -80,7 +65,7 @@ class Tally:
         pm = pred == LABEL_MOVING
         r = np.linalg.norm(xyz, axis=1)
         band = np.digitize(r, [b[1] for b in BANDS[:-1]])
-        group = _GROUP_OF[raw.astype(np.uint32) & 0xFFFF]
+        group = road_user_group(raw)
         tp, fp, fn = gt_m & pm, gt_s & pm, gt_m & ~pm
         self.frames += 1
         for tag in tags:
@@ -88,7 +73,7 @@ class Tally:
             for b, (lo, hi) in enumerate(BANDS):
                 self._put(f"{tag}|{lo:g}-{hi:g} m", tp & (band == b), fp & (band == b),
                           fn & (band == b))
-            for g, name in enumerate(GROUPS):
+            for g, name in enumerate(ROAD_USER_GROUPS):
                 sel = group == g
                 self._put(f"{tag}|{name}", tp & sel, np.zeros_like(fp), fn & sel)
                 near = sel & (band == 0)

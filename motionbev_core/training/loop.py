@@ -116,7 +116,7 @@ def build_network(arch: ArchConfig, seed: int) -> MotionBEVNet:
 def forward_loss(net: torch.nn.Module, loss_fn: MosLoss, batch: Batch) -> LossParts:
     """Loss of a batch, on one logit row per occupied voxel."""
     logits = net(batch.features, batch.motion, batch.index, batch.batch_index, batch.batch_size)
-    return loss_fn(logits[batch.representative], batch.target)
+    return loss_fn(logits[batch.representative], batch.target, batch.weight)
 
 
 @torch.no_grad()
@@ -267,7 +267,8 @@ class _Run:
                 loss_fn: MosLoss, state: TrainState, train_frames: list, val_frames: list,
                 bar: Progress, average: WeightAverage | None) -> None:
         cfg, ctx = self.cfg, self.ctx
-        dataset = MosDataset(train_frames, self.runtime, cfg.augment, cfg.seed)
+        dataset = MosDataset(train_frames, self.runtime, cfg.augment, cfg.seed,
+                             cfg.loss.group_weights)
         sampler: DistributedSampler = DistributedSampler(
             dataset, num_replicas=ctx.world_size, rank=ctx.rank, shuffle=True, seed=cfg.seed,
             drop_last=False)

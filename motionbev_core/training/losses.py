@@ -63,14 +63,20 @@ class MosLoss(torch.nn.Module):
         self.ce_weight = ce_weight
         self.lovasz_weight = lovasz_weight
 
-    def forward(self, logits: Tensor, target: Tensor) -> LossParts:
-        """logits [V, 2], target int64 [V] with values 0, 1 or IGNORE."""
+    def forward(self, logits: Tensor, target: Tensor, weight: Tensor | None = None) -> LossParts:
+        """logits [V, 2], target int64 [V] with values 0, 1 or IGNORE; ``weight`` [V]: each
+        voxel's cross-entropy weight (times its class weight; the mean is over both)."""
         valid = target != IGNORE
         if not bool(valid.any()):
             zero = logits.sum() * 0.0   # keeps every parameter in the graph (DDP)
             return LossParts(zero, zero.detach(), zero.detach())
         logits, target = logits[valid], target[valid]
-        ce = F.cross_entropy(logits, target, weight=self.class_weights)
+        if weight is None:
+            ce = F.cross_entropy(logits, target, weight=self.class_weights)
+        else:
+            w = weight[valid] if self.class_weights is None else \
+                weight[valid] * self.class_weights[target]
+            ce = (F.cross_entropy(logits, target, reduction="none") * w).sum() / w.sum()
         lovasz = lovasz_softmax(F.softmax(logits, dim=1), target)
         total = self.ce_weight * ce + self.lovasz_weight * lovasz
         return LossParts(total, ce.detach(), lovasz.detach())

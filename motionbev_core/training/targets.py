@@ -4,6 +4,7 @@ Raw SemanticKITTI labels map to MOS classes (``mos_classes``): 0 ignore (raw 0 /
 2 moving. A voxel's target is the majority of its static and moving points; ignored points do
 not vote. **Ties go to moving** (a voxel with as much moving as static evidence lies on a moving
 object). A voxel with only ignored points gets ``IGNORE``. A point's target is its voxel's.
+A moving voxel's loss weight is the largest of its moving points' weights (1 by default).
 """
 
 from __future__ import annotations
@@ -28,6 +29,7 @@ class VoxelTargets:
     representative: np.ndarray  # int64 [V]: index of the voxel's first point
     target: np.ndarray          # int64 [V]: STATIC, MOVING or IGNORE
     inverse: np.ndarray         # int64 [M]: voxel of each point
+    weight: np.ndarray          # float32 [V]: the loss weight (1 but on weighted moving voxels)
 
     @property
     def point_target(self) -> np.ndarray:
@@ -39,18 +41,26 @@ class VoxelTargets:
         return np.bincount(self.target[self.target != IGNORE], minlength=NUM_CLASSES)
 
 
-def voxel_targets(voxel_key: np.ndarray, mos: np.ndarray) -> VoxelTargets:
-    """Majority vote per voxel; ``voxel_key`` int [M], ``mos`` MOS classes uint8 [M]."""
-    if len(voxel_key) != len(mos):
+def voxel_targets(voxel_key: np.ndarray, mos: np.ndarray,
+                  point_weight: np.ndarray | None = None) -> VoxelTargets:
+    """Majority vote per voxel; ``voxel_key`` int [M], ``mos`` MOS classes uint8 [M],
+    ``point_weight`` float [M] (None: every weight 1)."""
+    if len(voxel_key) != len(mos) or (point_weight is not None and len(point_weight) != len(mos)):
         raise DatasetError(f"{len(mos)} labels for {len(voxel_key)} points")
     _, first, inverse = np.unique(voxel_key, return_index=True, return_inverse=True)
+    inverse = inverse.reshape(-1).astype(np.int64)
     n = len(first)
-    moving = np.bincount(inverse, weights=mos == MOS_MOVING, minlength=n)
+    is_moving = mos == MOS_MOVING
+    moving = np.bincount(inverse, weights=is_moving, minlength=n)
     static = np.bincount(inverse, weights=mos == MOS_STATIC, minlength=n)
     target = np.where(moving >= static, MOVING, STATIC)
     target[moving + static == 0] = IGNORE
-    return VoxelTargets(first.astype(np.int64), target.astype(np.int64),
-                        inverse.reshape(-1).astype(np.int64))
+    weight = np.ones(n, np.float32)
+    if point_weight is not None:
+        largest = np.zeros(n, np.float32)
+        np.maximum.at(largest, inverse[is_moving], point_weight[is_moving].astype(np.float32))
+        weight = np.where(target == MOVING, largest, weight)
+    return VoxelTargets(first.astype(np.int64), target.astype(np.int64), inverse, weight)
 
 
 def inverse_sqrt_weights(counts: np.ndarray) -> np.ndarray:
