@@ -12,6 +12,8 @@ from motionbev_core.errors import ConfigError
 from motionbev_core.io.semantickitti import KittiSequence, lidar_poses, read_poses_file
 from motionbev_core.sim.classes import (
     BUILDING,
+    BUS,
+    CAR,
     LARGE_VEHICLES,
     MOVING_CLASS,
     MOVING_SPEED,
@@ -389,8 +391,9 @@ def test_porous_shapes_stop_rays_inside_or_let_them_through():
     assert not np.array_equal(hits.depth, again.depth)   # other draws in another scan
 
 
-def _thing_shapes(kind: str, seed: int) -> tuple[sim_raycast.Shapes, Thing]:
-    thing = make_thing(kind, np.random.default_rng(seed))
+def _thing_shapes(kind: str, seed: int,
+                  glazed: bool = True) -> tuple[sim_raycast.Shapes, Thing]:
+    thing = make_thing(kind, np.random.default_rng(seed), glazed)
     parts = thing.parts
     return sim_raycast.Shapes(np.array([p.kind for p in parts], np.int8),
                               np.array([p.size for p in parts]),
@@ -426,6 +429,39 @@ def test_vehicle_windows_let_rays_in_and_through_but_the_body_stops_them(kind):
     sim_raycast.cast(_side_rays(thing.parts[0].offset[2]), shapes, body, 1)
     assert np.isfinite(body.depth[0]).all()
     assert np.abs(body.depth[0] - near_side).max() < 0.05
+
+
+@pytest.mark.parametrize("kind", ["car", "van", "bus"])
+def test_solid_windows_stop_every_ray_and_keep_the_random_stream(kind):
+    shapes, thing = _thing_shapes(kind, 3, glazed=False)
+    _, glazed = _thing_shapes(kind, 3)
+    assert all(p.porosity == 0 for p in thing.parts)
+    assert thing.half == glazed.half
+    window = next(p for p in glazed.parts if p.porosity > 0)
+    hits = sim_raycast.Hits.empty((1, 400))
+    sim_raycast.cast(_side_rays(window.offset[2]), shapes, hits, 1)
+    assert np.abs(hits.depth[0] - (6.0 - window.size[1])).max() < 1e-3   # the glass's face
+    def top(t: Thing) -> float:
+        return max(p.offset[2] + p.size[2] for p in t.parts)
+    assert top(thing) == pytest.approx(top(glazed), abs=1e-9)
+    streams = []
+    for solid in (False, True):
+        rng = np.random.default_rng(5)
+        make_thing(kind, rng, glazed=not solid)
+        streams.append(rng.random(4))
+    assert np.array_equal(*streams)   # what the scene draws next is the same
+
+
+def test_solid_scene_differs_from_the_glazed_one_only_in_its_windows():
+    solid, glazed = (build_scenario(2.0, 21, "stop_and_go", glazed=g) for g in (False, True))
+    assert len(solid.agents) == len(glazed.agents) > 0
+    for a, b in zip(solid.agents, glazed.agents, strict=True):
+        assert a.semantic == b.semantic and a.motion.state(np.array([1.0]))[0].tolist() \
+            == b.motion.state(np.array([1.0]))[0].tolist()
+        assert all(p.porosity == 0 for p in a.parts)
+    assert any(p.porosity > 0 for a in glazed.agents for p in a.parts)
+    vehicle = np.isin(solid.semantic[solid.static.owner], [CAR, BUS])
+    assert not solid.static.porosity[vehicle].any()
 
 
 def test_car_roof_is_solid_above_its_windows():

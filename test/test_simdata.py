@@ -31,8 +31,19 @@ def test_training_splits_hold_no_held_out_family_sensor_or_seed(plans):
 
 def test_glazed_copies_plan_the_scenes_they_copy(plans):
     for split in ("train", "train2", "train3", "train4", "val", "val2", "test"):
-        assert plans[f"{split}-glass"] == plans[split]
+        solid, glazed = plans[split], plans[f"{split}-glass"]
+        assert {e["glazed"] for e in solid} == {False} and {e["glazed"] for e in glazed} == {True}
+        assert [{**e, "glazed": True} for e in solid] == glazed
     assert plans["train5"] != plans["train6"]
+    assert {e["glazed"] for name in ("train5", "train6", "test2-glass") for e in plans[name]} \
+        == {True}
+
+
+def test_glazed_must_be_a_boolean():
+    spec = {"seed": 1, "sequences": 2, "frames": 3, "families": {"cruise": 1.0},
+            "sensors": {"hdl64": 1.0}, "glazed": "no"}
+    with pytest.raises(ConfigError, match="glazed must be true or false"):
+        plan_split(spec)
 
 
 def test_unknown_sensor_is_refused():

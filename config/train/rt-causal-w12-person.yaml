@@ -3,7 +3,9 @@
 # cross-entropy weight of moving person and two-wheeler voxels at 3 (loss.group_weights; in the
 # delayed training data they are 7.7 % and 2.0 % of the moving voxels, large vehicles 57.5 %), at
 # lr 0.0015 x0.97 an epoch, on the data of rt-causal-w12-glass-b.yaml, with the weights averaged
-# every 10 steps from epoch 3.
+# every 10 steps from epoch 3. Not run to the end: session 17's run was cut off by the machine's
+# loss after 13 epochs (training validation 71.97-72.62 %; the init file's run reached 74.32 %),
+# and session 18 had time for one run only (the delayed one).
 #   motionbev train config/train/rt-causal-w12-person.yaml   (add --resume to continue)
 # Relative paths are relative to this file.
 data:

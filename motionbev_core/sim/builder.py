@@ -43,7 +43,7 @@ class Builder:
     """Accumulates shapes, owner tables and agents; rejects things that would collide.
 
     Each static shape has a porosity (mean free path of a ray inside it, m; 0 = solid) and a
-    sway amplitude (m, vegetation in the wind).
+    sway amplitude (m, vegetation in the wind). ``glazed``: vehicle windows let rays through.
     """
 
     rng: np.random.Generator
@@ -56,6 +56,7 @@ class Builder:
     agents: list[Agent] = field(default_factory=list)
     tracks: list[Track] = field(default_factory=list)
     next_instance: int = 1
+    glazed: bool = True
 
     def owner(self, semantic: int, reflectivity: float, instance: int = 0, agent: int = -1) -> int:
         self.materials.append((semantic, instance, reflectivity, agent))
@@ -83,7 +84,7 @@ class Builder:
 
     def thing(self, kind: str, x: float, y: float, yaw: float) -> bool:
         """A parked vehicle or standing person (static shapes with an instance id)."""
-        thing = make_thing(kind, self.rng)
+        thing = make_thing(kind, self.rng, self.glazed)
         n = len(self.times)
         track = Track(np.tile([x, y], (n, 1)), np.full(n, yaw), np.array(thing.half) + 0.2)
         if not self.free(track):
@@ -102,7 +103,7 @@ class Builder:
         xy, yaw = motion.state(self.times)[:2]
         if np.hypot(*(xy - self.ego_track.xy).T).min() > reach:
             return None
-        thing = make_thing(kind, self.rng)
+        thing = make_thing(kind, self.rng, self.glazed)
         track = Track(xy, yaw, np.array(thing.half) + 0.25)
         if not self.free(track):
             return None

@@ -300,14 +300,15 @@ def _suspension(rng: np.random.Generator) -> Suspension:
                       full_speed=rng.uniform(5.0, 12.0))
 
 
-def build_scenario(duration_s: float, seed: int, scenario: str | None = None) -> Scenario:
+def build_scenario(duration_s: float, seed: int, scenario: str | None = None,
+                   glazed: bool = True) -> Scenario:
     """Generate a scenario lasting ``duration_s`` from ``seed``.
 
     ``scenario`` forces the ego's behaviour: ``cruise`` (0-17 m/s, changing speed),
     ``stop_and_go`` (brakes to a stop at the stop line for >= 2 s, then goes; may turn),
     ``turn`` (turns left or right at the intersection), ``standstill`` (waits at the stop
     line throughout), ``highway`` (18-30 m/s on a multi-lane road, no intersection); None
-    draws one from the seed.
+    draws one from the seed. ``glazed=False``: solid vehicle windows (the same scene otherwise).
     """
     if scenario is not None and scenario not in SCENARIOS:
         raise ConfigError(f"unknown scenario {scenario!r}; known: {', '.join(SCENARIOS)}")
@@ -342,7 +343,7 @@ def build_scenario(duration_s: float, seed: int, scenario: str | None = None) ->
         cross_slope=float(rng.uniform(0.01, 0.025)),
         relief=_relief(style, rng),
     )
-    b = Builder(rng, grid, times, Track(xy, yaw, np.array(EGO_HALF) + 0.25))
+    b = Builder(rng, grid, times, Track(xy, yaw, np.array(EGO_HALF) + 0.25), glazed=glazed)
     gaps = [g for g in (plan.lead_gap, -(plan.follow_gap or 0.0)) if g]
     if plan.lead_gap and rng.random() < 0.3:
         gaps.append(plan.lead_gap + rng.uniform(10.0, 25.0))

@@ -215,21 +215,21 @@ def _mix_edges(hits: Hits, p: float, rng: np.random.Generator) -> None:
 
 
 def simulate_sequence(frames: int, sensor: str = "hdl64", seed: int = 0,
-                      scenario: str | None = None,
-                      perturb: bool = True) -> Iterator[SimFrame]:
+                      scenario: str | None = None, perturb: bool = True,
+                      glazed: bool = True) -> Iterator[SimFrame]:
     """Yield ``frames`` simulated sweeps of one scenario (same seed -> identical output).
 
     The scene and agents depend on ``seed``, ``scenario`` and the duration
     (``frames`` * 0.1 s), not on the sensor, so every sensor sees the same world.
     ``perturb`` draws the sensor unit (mounting, calibration errors) from ``seed``; without
-    it the ideal preset is used.
+    it the ideal preset is used. ``glazed=False``: solid vehicle windows (``build_scenario``).
     """
     if frames < 1:
         raise ConfigError(f"frames must be >= 1, got {frames}")
     model = get_sensor(sensor)
     if perturb:
         model = perturbed(model, np.random.default_rng([seed, 2]))
-    scn = build_scenario(frames * SWEEP_PERIOD_S, seed, scenario)
+    scn = build_scenario(frames * SWEEP_PERIOD_S, seed, scenario, glazed)
     world_from_first = None
     for k in range(frames):
         frame = render_sweep(scn, model, k, frame_rng(seed, k))
@@ -252,15 +252,16 @@ def kiss_icp_poses(frames: list[SimFrame], deskew: bool = False) -> np.ndarray:
 def write_simulated_sequence(out_dir: Path | str, seq_name: str, frames: int,
                              sensor: str = "hdl64", seed: int = 0, scenario: str | None = None,
                              progress: Callable[[int], None] | None = None,
-                             pose_source: str = "gt", perturb: bool = True) -> Path:
+                             pose_source: str = "gt", perturb: bool = True,
+                             glazed: bool = True) -> Path:
     """Write a simulated sequence to ``out_dir/seq_name`` in the SemanticKITTI layout
     (velodyne/, labels/, poses.txt in the camera frame, calib.txt with KITTI's seq-00
     ``Tr``, times.txt; with ``pose_source="kiss-icp"`` also poses_gt.txt). ``progress`` is
-    called with 1 after each frame simulated."""
+    called with 1 after each frame simulated; ``glazed``: see ``simulate_sequence``."""
     if pose_source not in POSE_SOURCES:
         raise ConfigError(f"unknown pose source {pose_source!r}; known: {', '.join(POSE_SOURCES)}")
     sim = []
-    for frame in simulate_sequence(frames, sensor, seed, scenario, perturb):
+    for frame in simulate_sequence(frames, sensor, seed, scenario, perturb, glazed):
         sim.append(frame)
         if progress is not None:
             progress(1)

@@ -3,7 +3,8 @@ motorcycles, bicycles and people, with their SemanticKITTI class and footprint.
 
 Car and bus windows are porous (``Part.porosity``): a ray passes the glass and stops on the
 seats, the far side or beyond it at a random depth, drawn anew in every scan, as rays do on
-real glazing."""
+real glazing. ``glazed=False`` gives the solid windows of the simulator before glazing: the same
+random draws, and a car's cabin one solid box again."""
 
 from __future__ import annotations
 
@@ -71,7 +72,7 @@ def _wheels(length: float, width: float, axles: int, radius: float, refl: float)
             for x in xs for s in (-1, 1)]
 
 
-def _car(rng: np.random.Generator, van: bool) -> Thing:
+def _car(rng: np.random.Generator, van: bool, glazed: bool) -> Thing:
     length = rng.uniform(4.8, 6.2) if van else rng.uniform(3.7, 5.0)
     width = rng.uniform(1.9, 2.1) if van else rng.uniform(1.65, 1.95)
     height = rng.uniform(1.9, 2.6) if van else rng.uniform(1.4, 1.8)
@@ -81,10 +82,12 @@ def _car(rng: np.random.Generator, van: bool) -> Thing:
     see_through = _glazing(rng, 0.4, 2.0)   # from tinted / cluttered to clear and empty
     x, cabin_l, cabin_w = (-0.03 if van else -0.06) * length, 2 * cabin * length, 0.9 * width
     top = height - _ROOF_M
+    cabin_parts = [_block(cabin_l, cabin_w, waist, top, x, 0.5 * paint, see_through),
+                   _block(cabin_l, cabin_w, top, height, x, paint)] if glazed else \
+        [_block(cabin_l, cabin_w, waist, height, x, 0.5 * paint)]
     parts = [
         _block(length, width, 0.18, waist, 0.0, paint),
-        _block(cabin_l, cabin_w, waist, top, x, 0.5 * paint, see_through),
-        _block(cabin_l, cabin_w, top, height, x, paint),
+        *cabin_parts,
         *_wheels(length, width, 2, 0.31, 0.1),
     ]
     return Thing(CAR, tuple(parts), (length / 2, width / 2))
@@ -106,7 +109,7 @@ def _truck(rng: np.random.Generator) -> Thing:
     return Thing(TRUCK, tuple(parts), (length / 2, width / 2))
 
 
-def _bus(rng: np.random.Generator) -> Thing:
+def _bus(rng: np.random.Generator, glazed: bool) -> Thing:
     articulated = rng.random() < 0.25
     length = rng.uniform(16.5, 18.5) if articulated else rng.uniform(10.5, 13.5)
     width, height = rng.uniform(2.45, 2.55), rng.uniform(2.9, 3.4)
@@ -114,7 +117,7 @@ def _bus(rng: np.random.Generator) -> Thing:
     parts = [
         _block(length, width, 0.3, 1.15, 0.0, paint),
         _block(length - 0.2, width - 0.04, 1.15, height - 0.35, 0.0, glass,
-               _glazing(rng, 0.8, 2.5)),
+               _glazing(rng, 0.8, 2.5) if glazed else 0.0),
         _block(length, width, height - 0.35, height, 0.0, paint),
         *_wheels(length, width, 3 if articulated else 2, 0.5, 0.1),
     ]
@@ -148,11 +151,13 @@ def _person(rng: np.random.Generator) -> Thing:
     return Thing(PERSON, parts, (0.25, 0.25))
 
 
-def make_thing(kind: str, rng: np.random.Generator) -> Thing:
-    """A random instance of ``kind`` (one of KINDS)."""
+def make_thing(kind: str, rng: np.random.Generator, glazed: bool = True) -> Thing:
+    """A random instance of ``kind`` (one of KINDS); windows solid unless ``glazed``."""
     if kind in ("car", "van"):
-        return _car(rng, kind == "van")
-    return {"truck": _truck, "bus": _bus, "motorcycle": _motorcycle, "bicycle": _bicycle,
+        return _car(rng, kind == "van", glazed)
+    if kind == "bus":
+        return _bus(rng, glazed)
+    return {"truck": _truck, "motorcycle": _motorcycle, "bicycle": _bicycle,
             "person": _person}[kind](rng)
 
 

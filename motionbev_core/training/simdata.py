@@ -2,7 +2,8 @@
 
 Each split has ``sequences`` sequences; sequence i uses seed ``sequence_seed(seed, i)``; scenario
 families and sensors are allotted in proportion to the split's weights over all of them, and the
-first ``made`` (default: all) are written. Sequences are written
+first ``made`` (default: all) are written; ``glazed: false`` makes vehicle windows solid, as the
+simulator made them before it glazed them (default true). Sequences are written
 into ``<out>/<split>/sequences/NN`` via a temporary folder, so an interrupted run leaves no
 half-written sequence and a rerun skips finished ones. ``<out>/<split>/manifest.json`` lists
 every sequence's family, sensor, seed and style.
@@ -42,8 +43,8 @@ def _allot(weights: dict[str, float], n: int, rng: np.random.Generator) -> list[
 
 
 def plan_split(spec: dict[str, Any]) -> list[dict[str, Any]]:
-    """The sequences of one split: name, seed, family, sensor, frames. Families and sensors
-    are allotted in proportion to the split's weights, independently of each other."""
+    """The sequences of one split: name, seed, family, sensor, frames, glazed. Families and
+    sensors are allotted in proportion to the split's weights, independently of each other."""
     for key, known in (("families", SCENARIOS), ("sensors", tuple(SENSORS))):
         bad = sorted(set(spec[key]) - set(known))
         if bad:
@@ -52,8 +53,12 @@ def plan_split(spec: dict[str, Any]) -> list[dict[str, Any]]:
     families = _allot(spec["families"], n, np.random.default_rng([seed, 7]))
     sensors = _allot(spec["sensors"], n, np.random.default_rng([seed, 8]))
     made = int(spec.get("made", n))   # only the first ``made`` of them are written
+    glazed = spec.get("glazed", True)
+    if not isinstance(glazed, bool):
+        raise ConfigError(f"glazed must be true or false, got {glazed!r}")
     return [{"name": f"{i:02d}", "seed": sequence_seed(seed, i), "family": families[i],
-             "sensor": sensors[i], "frames": int(spec["frames"])} for i in range(min(n, made))]
+             "sensor": sensors[i], "frames": int(spec["frames"]), "glazed": glazed}
+            for i in range(min(n, made))]
 
 
 def write_split(out: Path, split: str, spec: dict[str, Any], pose_source: str,
@@ -70,7 +75,7 @@ def write_split(out: Path, split: str, spec: dict[str, Any], pose_source: str,
         shutil.rmtree(tmp, ignore_errors=True)
         t0 = time.perf_counter()
         write_simulated_sequence(tmp, "seq", e["frames"], e["sensor"], e["seed"], e["family"],
-                                 pose_source=pose_source)
+                                 pose_source=pose_source, glazed=e["glazed"])
         (tmp / "seq").rename(final)
         shutil.rmtree(tmp, ignore_errors=True)
         print(f"{split}/{e['name']}: {e['family']} {e['sensor']} {e['frames']} frames "
