@@ -341,6 +341,23 @@ def test_cache_holds_the_same_frames_and_is_reused(street_seq, tmp_path, monkeyp
     _same_frames(memory.frames, compute_sequence(street_seq, runtime, tmp_path).frames)
 
 
+def test_cache_refuses_to_fill_the_disk(street_seq, tmp_path, monkeypatch):
+    runtime = load_train_config_default().runtime_config()
+    scans = sum(p.stat().st_size for p in (street_seq / "velodyne").glob("*.bin"))
+    need = int(data_module.CACHE_BYTES_PER_SCAN_BYTE * scans) + data_module.CACHE_RESERVE_BYTES
+    usage = data_module.shutil.disk_usage(tmp_path)
+    for free, fits in ((need - 1, False), (need, True)):
+        monkeypatch.setattr(data_module.shutil, "disk_usage",
+                            lambda path, free=free: usage._replace(free=free))
+        cache = tmp_path / f"cache-{fits}"
+        if fits:
+            assert len(compute_sequence(street_seq, runtime, cache).frames) == 10
+        else:
+            with pytest.raises(DatasetError, match="GB free, caching .* needs about"):
+                compute_sequence(street_seq, runtime, cache)
+            assert not list(cache.glob("*/*.npz"))   # nothing written
+
+
 def test_training_needs_labels(tmp_path):
     frames = street(frames=2)
     seq = write_sequence(tmp_path / "00", [(f.scan.xyz, None, f.scan.pose) for f in frames],

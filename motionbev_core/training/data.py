@@ -4,8 +4,10 @@ Motion channels are computed on the fly, sequence by sequence, with the inferenc
 (``MotionWindow`` under the runtime config, window reset on time gaps like ``Segmenter``). They
 are kept in memory, or, with a cache folder, written once as one ``.npz`` per scan under
 ``<cache>/<sequence>-<key>/`` where the key hashes the motion and grid config and the sequence's
-files; ``meta.json`` is written last, so an interrupted sequence is recomputed. Scans are then
-served in any order (shuffled across sequences) by :class:`MosDataset`.
+files; ``meta.json`` is written last, so an interrupted sequence is recomputed. A sequence is not
+cached when its disk lacks room for it (``CACHE_BYTES_PER_SCAN_BYTE`` x its scans' size, plus
+``CACHE_RESERVE_BYTES``): the run stops with a ``DatasetError`` instead of filling the disk.
+Scans are then served in any order (shuffled across sequences) by :class:`MosDataset`.
 
 Non-finite points are dropped from training scans (the pipeline labels them unknown); their
 number is counted per sequence.
@@ -16,6 +18,7 @@ from __future__ import annotations
 import hashlib
 import json
 import os
+import shutil
 from collections.abc import Callable, Iterator, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -124,6 +127,22 @@ def cache_folder(cache_dir: Path, seq: KittiSequence, runtime: MotionBEVConfig) 
     return cache_dir / f"{seq.name}-{hashlib.sha256(blob.encode()).hexdigest()[:16]}"
 
 
+# Cache entries measured 1.6-2.2x their scans' size (three sequences, session 18)
+CACHE_BYTES_PER_SCAN_BYTE = 3.0
+CACHE_RESERVE_BYTES = 1 << 30   # left free for everything else on the disk
+
+
+def check_cache_room(folder: Path, seq: KittiSequence) -> None:
+    """Raise ``DatasetError`` if ``folder``'s disk lacks room for ``seq``'s cache entry."""
+    scans = sum(p.stat().st_size for p in (seq.seq_dir / "velodyne").glob("*.bin"))
+    need = int(CACHE_BYTES_PER_SCAN_BYTE * scans) + CACHE_RESERVE_BYTES
+    free = shutil.disk_usage(folder).free
+    if free < need:
+        raise DatasetError(f"{folder}: {free / 1e9:.1f} GB free, caching {seq.seq_dir} needs about "
+                           f"{need / 1e9:.1f} GB (1 GB of it kept free); free disk space or "
+                           f"point data.cache_dir at another disk")
+
+
 def _save_frame(path: Path, data: FrameData) -> None:
     """Write a scan; motion is stored sparsely (rows with any non-zero channel)."""
     rows = np.flatnonzero(data.motion.any(axis=1)).astype(np.int64)
@@ -152,6 +171,7 @@ def compute_sequence(seq_dir: Path, runtime: MotionBEVConfig, cache_dir: Path | 
     counts, nonfinite = np.zeros(NUM_CLASSES, dtype=np.int64), 0
     if folder is not None:
         folder.mkdir(parents=True, exist_ok=True)
+        check_cache_room(folder, seq)
     for name, data, dropped in motion_frames(seq, runtime):
         frame_counts = frame_class_counts(data, grid)
         counts += frame_counts
