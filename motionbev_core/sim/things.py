@@ -79,10 +79,10 @@ def _car(rng: np.random.Generator, van: bool, glazed: bool) -> Thing:
     paint = rng.uniform(0.08, 0.65)
     waist = (0.75 if van else 0.58) * height
     cabin = 0.42 if van else rng.uniform(0.22, 0.32)
-    see_through = _glazing(rng, 0.4, 2.0)   # from tinted / cluttered to clear and empty
     x, cabin_l, cabin_w = (-0.03 if van else -0.06) * length, 2 * cabin * length, 0.9 * width
     top = height - _ROOF_M
-    cabin_parts = [_block(cabin_l, cabin_w, waist, top, x, 0.5 * paint, see_through),
+    cabin_parts = [_block(cabin_l, cabin_w, waist, top, x, 0.5 * paint,
+                          _glazing(rng, 0.4, 2.0)),   # from tinted / cluttered to clear, empty
                    _block(cabin_l, cabin_w, top, height, x, paint)] if glazed else \
         [_block(cabin_l, cabin_w, waist, height, x, 0.5 * paint)]
     parts = [
