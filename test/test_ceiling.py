@@ -1,4 +1,4 @@
-"""The grid ceiling: each point labelled by its voxel's (or column's) ground-truth majority."""
+"""The grid ceiling: each point labelled by its voxel's (or column's) training target."""
 
 from __future__ import annotations
 
@@ -11,35 +11,33 @@ from motionbev_core.grid import PolarGrid
 from motionbev_core.io.semantickitti import write_sequence
 from motionbev_core.scan import LABEL_MOVING, LABEL_UNKNOWN
 from motionbev_core.sim.classes import BUILDING, CAR, MOVING_CLASS
-from motionbev_core.training.ceiling import ceiling_labels, main, majority
+from motionbev_core.training.ceiling import ceiling_labels, main
 from motionbev_core.training.simdata import MANIFEST
 
-MOVING_CAR, WALL = MOVING_CLASS[CAR], BUILDING
+MOVING_CAR, WALL, UNLABELED = MOVING_CLASS[CAR], BUILDING, 0
 # cells of 1 m, 45 deg and 2 m over 2-12 m and z -2..2 (bins - 1 intervals, as the authors')
 GRID = PolarGrid(GridConfig(rho_min=2, rho_max=12, z_min=-2, z_max=2, rho_bins=11, phi_bins=9,
                             z_bins=3, mask_out_of_grid=True))
 
 
-def test_majority_is_per_key_and_a_tie_is_not_moving():
-    keys = np.array([5, 5, 7, 9, 7, 7])
-    moving = np.array([True, False, True, False, True, False])
-    assert majority(keys, moving).tolist() == [False, False, True, False, True, True]
-
-
-def test_points_take_their_voxel_or_column_majority_and_outside_points_are_unknown():
+def test_points_take_their_voxel_or_column_target_and_outside_points_are_unknown():
     xyz = np.array([[5.5, 0.1, 1.0],    # voxel A: a moving car point ...
                     [5.5, 0.2, 1.5],    # ... and another: A is moving
                     [5.5, 0.3, 0.5],    # ... and a wall point: 2 of 3 moving
                     [5.5, 0.1, -1.0],   # the same column, the lower voxel: a wall alone
-                    [9.5, 0.1, -1.0],   # a moving point alone in its column
+                    [9.5, 0.1, -1.0],   # a moving point alone in its column ...
+                    [9.5, 0.2, -1.1],   # ... and an unlabelled one: it does not vote
+                    [7.5, 0.1, 1.0],    # a column of a moving and a wall point: a tie
+                    [7.5, 0.1, -1.0],
                     [20.0, 0.0, 0.0]],  # beyond rho_max
                    dtype=np.float32)
-    raw = np.array([MOVING_CAR, MOVING_CAR, WALL, WALL, MOVING_CAR, MOVING_CAR], np.uint32)
+    raw = np.array([MOVING_CAR, MOVING_CAR, WALL, WALL, MOVING_CAR, UNLABELED, MOVING_CAR, WALL,
+                    MOVING_CAR], np.uint32)
     voxel = ceiling_labels(GRID, xyz, raw, "voxel")
     column = ceiling_labels(GRID, xyz, raw, "column")
     m, s, u = LABEL_MOVING, 0, LABEL_UNKNOWN
-    assert voxel.tolist() == [m, m, m, s, m, u]
-    assert column.tolist() == [s, s, s, s, m, u]   # the column holds 2 moving of 4: a tie
+    assert voxel.tolist() == [m, m, m, s, m, m, m, s, u]
+    assert column.tolist() == [m, m, m, m, m, m, m, m, u]   # 2 moving of 4, 1 of 2: ties
 
 
 def test_main_scores_a_split_on_the_model_grid_and_the_authors_grid(tmp_path, capsys):

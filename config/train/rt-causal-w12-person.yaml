@@ -3,9 +3,10 @@
 # cross-entropy weight of moving person and two-wheeler voxels at 3 (loss.group_weights; in the
 # delayed training data they are 7.7 % and 2.0 % of the moving voxels, large vehicles 57.5 %), at
 # lr 0.0015 x0.97 an epoch, on the data of rt-causal-w12-glass-b.yaml, with the weights averaged
-# every 10 steps from epoch 3. Not run to the end: session 17's run was cut off by the machine's
-# loss after 13 epochs (training validation 71.97-72.62 %; the init file's run reached 74.32 %),
-# and session 18 had time for one run only (the delayed one).
+# every 10 steps from epoch 3. Session 17's run was cut off by the machine's loss after 13
+# epochs; session 19 ran it to stop_after_s (62 epochs, best training validation 74.55 % at epoch
+# 57; the init file's run 74.32 %) and shipped its export as motionbev-rt-causal.pt (model card,
+# "Session 19").
 #   motionbev train config/train/rt-causal-w12-person.yaml   (add --resume to continue)
 # Relative paths are relative to this file.
 data:

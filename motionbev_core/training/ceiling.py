@@ -1,7 +1,8 @@
-"""The labels a grid can express: every point gets the ground-truth majority of its voxel (or
-BEV column), scored like ``heldout``. The network predicts one label per voxel of its grid, so
-this is the best any model on that grid can score; it separates what the grid's resolution
-costs from what the network fails to learn.
+"""The labels a grid can express: every point gets the training target of its voxel (or BEV
+column), the ground-truth vote of ``training.targets.voxel_targets`` (a tie is moving, ignored
+points do not vote), scored like ``heldout``. The network predicts one label per voxel of its
+grid, so this is about the best any model on that grid can score; it separates what the grid's
+resolution costs from what the network fails to learn.
 
 Run: ``python -m motionbev_core.training.ceiling DATA_SPLIT_DIR [--model PATH] [--out X.json]``
 (the model file gives the grid; default the bundled delayed file), beside the authors' grid
@@ -20,33 +21,26 @@ import numpy as np
 
 from motionbev_core.config import GridConfig, load_preset
 from motionbev_core.grid import PolarGrid
-from motionbev_core.io.semantickitti import MOS_MOVING, KittiSequence, mos_classes
+from motionbev_core.io.semantickitti import KittiSequence, mos_classes
 from motionbev_core.model.modelfile import load_model
 from motionbev_core.scan import LABEL_MOVING, LABEL_UNKNOWN
 from motionbev_core.segmenter import bundled_model_path
 from motionbev_core.training.heldout import SUMMARY_KEYS, Tally
 from motionbev_core.training.simdata import MANIFEST
+from motionbev_core.training.targets import MOVING, voxel_targets
 
 Level = Literal["voxel", "column"]
 LEVELS: tuple[Level, ...] = ("voxel", "column")
 
 
-def majority(keys: np.ndarray, moving: np.ndarray) -> np.ndarray:
-    """bool [M]: whether most points sharing each point's key are moving (a tie is not)."""
-    _, inverse = np.unique(keys, return_inverse=True)
-    moving_count = np.bincount(inverse, weights=moving)
-    total = np.bincount(inverse)
-    return (2 * moving_count > total)[inverse]
-
-
 def ceiling_labels(grid: PolarGrid, xyz: np.ndarray, raw: np.ndarray, level: Level) -> np.ndarray:
-    """uint8 [M] labels of a scan's points, each its voxel's (or column's) majority; points
-    outside the grid unknown (as the Segmenter leaves them)."""
+    """uint8 [M] labels of a scan's points, each its voxel's (or column's) training target;
+    points outside the grid unknown (as the Segmenter leaves them)."""
     proj = grid.project(xyz)
     keys = proj.voxel_key if level == "voxel" else proj.cell_key
-    vote = majority(keys[proj.in_grid], mos_classes(raw)[proj.in_grid] == MOS_MOVING)
+    targets = voxel_targets(keys[proj.in_grid], mos_classes(raw)[proj.in_grid])
     labels = np.full(len(xyz), LABEL_UNKNOWN, np.uint8)
-    labels[proj.in_grid] = np.where(vote, LABEL_MOVING, 0)
+    labels[proj.in_grid] = np.where(targets.point_target == MOVING, LABEL_MOVING, 0)
     return labels
 
 
