@@ -49,12 +49,13 @@ class Scan:
             self.xyz = self.xyz[:, :3]
         if not np.issubdtype(self.xyz.dtype, np.floating):
             raise ScanError(f"scan xyz must be floating point, got {self.xyz.dtype}")
-        self.xyz = self.xyz.astype(np.float32, copy=False)
         n = len(self.xyz)
-        if self.intensity is not None:
-            self.intensity = np.asarray(self.intensity, dtype=np.float32).reshape(-1)
-            if len(self.intensity) != n:
-                raise ScanError(f"intensity has {len(self.intensity)} values for {n} points")
+        with np.errstate(over="ignore"):  # beyond float32's range: inf (an xyz row: unknown)
+            self.xyz = self.xyz.astype(np.float32, copy=False)
+            if self.intensity is not None:
+                self.intensity = np.asarray(self.intensity, dtype=np.float32).reshape(-1)
+        if self.intensity is not None and len(self.intensity) != n:
+            raise ScanError(f"intensity has {len(self.intensity)} values for {n} points")
         if self.time is not None and len(self.time) != n:
             raise ScanError(f"time has {len(self.time)} values for {n} points")
         if self.fields is not None and len(self.fields) != n:

@@ -4,6 +4,7 @@ rclpy side is test_pointcloud2_rclpy.py)."""
 from __future__ import annotations
 
 import re
+import warnings
 from types import SimpleNamespace
 
 import numpy as np
@@ -106,6 +107,18 @@ def test_livox_packed_unaligned_float64_timestamp():
     cloud = decode(make_cloud(LIVOX, rec.reshape(1, -1)))
     np.testing.assert_array_equal(cloud.records["timestamp"], rec["timestamp"])
     np.testing.assert_allclose(cloud.time, np.linspace(0.0, 0.1, 40), atol=1e-6)
+
+
+def test_float64_values_beyond_float32_are_inf_without_a_warning():
+    spec = [("x", "f8", 0, 1), ("y", "f8", 8, 1), ("z", "f8", 16, 1), ("intensity", "f8", 24, 1)]
+    rec = np.zeros(3, layout(spec, 32))
+    rec["x"] = [1.0, 1e300, 2.0]
+    rec["intensity"] = [5.0, 6.0, -1e300]
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        scan = to_scan(make_cloud(spec, rec.reshape(1, -1)))
+    assert scan.finite.tolist() == [True, False, True]
+    assert scan.intensity.tolist() == [5.0, 6.0, -np.inf]
 
 
 def test_big_endian_cloud():

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import warnings
+
 import numpy as np
 import pytest
 from helpers.scenes import street
@@ -87,6 +89,16 @@ def test_time_jump_and_backwards_stamp_reset_the_window(segmenter, frames):
         assert [r.scan for r in out] == [f.scan for f in frames[:3]]
     assert segmenter.window_fill == 1
     segmenter.flush()
+
+
+def test_values_beyond_float32_become_inf_without_a_warning():
+    xyz = np.array([[1.0, 2.0, 3.0], [1e300, 0.0, 0.0], [0.0, -1e39, 0.0]])
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        scan = Scan(xyz=xyz, stamp_ns=0, intensity=np.array([0.5, 1.0, 1e300]))
+    assert scan.finite.tolist() == [True, False, False]
+    assert scan.xyz[0].tolist() == [1.0, 2.0, 3.0]
+    assert scan.intensity.tolist() == [0.5, 1.0, np.inf]
 
 
 def test_scan_without_pose_is_rejected(segmenter, frames):

@@ -382,7 +382,10 @@ def _scalar_field(records: np.ndarray, fields: list[FieldSpec], names: tuple[str
 
 def _intensity_of(records: np.ndarray, fields: list[FieldSpec]) -> np.ndarray | None:
     _, values = _scalar_field(records, fields, INTENSITY_FIELDS)
-    return None if values is None else values.astype(np.float32)
+    if values is None:
+        return None
+    with np.errstate(over="ignore"):  # a float64 beyond float32 becomes inf, as in xyz_of
+        return values.astype(np.float32)
 
 
 def _time_of(records: np.ndarray, fields: list[FieldSpec]) -> np.ndarray | None:
