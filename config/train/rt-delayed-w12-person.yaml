@@ -4,6 +4,8 @@
 # two-wheeler voxels at 3 (loss.group_weights), on the data of rt-delayed-w12-glass.yaml, at
 # lr 0.0005 x0.97 an epoch (a sixth of that run's: session 18's run at 0.0015 lost 7.6 points on
 # test), with the weights averaged every 10 steps from epoch 3.
+# Run in session 19 (48 epochs, 2,720 s): NOT shipped, test 70.29 % against the shipped 76.95 %
+# (model card, Held-out results, "Session 19: the delayed file with persons weighted").
 #   motionbev train config/train/rt-delayed-w12-person.yaml   (add --resume to continue)
 # Relative paths are relative to this file.
 data:
