@@ -36,7 +36,7 @@ from motionbev_core.model.modelfile import (
 from motionbev_core.model.network import POINT_CHUNK
 from motionbev_core.motion import MotionOutput, MotionWindow, time_jump
 from motionbev_core.motion_kernels import warm_up as warm_up_motion
-from motionbev_core.scan import LABEL_UNKNOWN, Result, Scan, rows_of
+from motionbev_core.scan import LABEL_UNKNOWN, Result, Scan, check_pose, rows_of
 
 WEIGHTS_DIR = Path(__file__).resolve().parent / "weights"
 # The defaults (weights/README.md): motionbev-rt trained on simulator v2 without intensity;
@@ -245,14 +245,16 @@ class Segmenter:
         """
         return self.infer(self.prepare(scan), stale_before_ns)
 
-    def prepare(self, scan: Scan) -> list[MotionOutput]:
+    def prepare(self, scan: Scan, restart: bool = False) -> list[MotionOutput]:
         """The stages before the network (projection, motion window) for one scan; returns the
         scans whose motion channels became complete, for :meth:`infer`. ``push`` is the two in
         one; a pipeline may run ``prepare`` of one scan while ``infer`` runs on an earlier one
-        (they share no state), each from one thread at a time."""
+        (they share no state), each from one thread at a time. The window restarts at a time
+        jump, or where ``restart`` says so (the scan's frame changed)."""
         if scan.pose is None:
             raise PoseError(f"scan at stamp {scan.stamp_ns} ns has no pose")
-        jump = self.time_jump(scan.stamp_ns) is not None
+        pose = check_pose(scan.pose)  # before a time jump's flush: a bad pose loses nothing
+        jump = restart or self.time_jump(scan.stamp_ns) is not None
         outputs = self.prepare_flush() if jump else []
         self.resets += int(jump)
         self._last_stamp_ns = scan.stamp_ns
@@ -270,7 +272,7 @@ class Segmenter:
         sel, proj = self.grid.project_in_grid(xyz, intensity)
         pending = _Pending(scan, sel if finite_idx is None else finite_idx[sel], sel, proj)
         t1 = time.perf_counter()
-        completed = self.window.push(xyz, scan.pose, token=pending)
+        completed = self.window.push(xyz, pose, token=pending)
         t2 = time.perf_counter()
         self._encode(pending)
         pending.timings_ms["preprocess"] = (t1 - t0) * 1e3

@@ -5,11 +5,13 @@ The node, the bag tool and the KITTI tool each feed their own inputs to one
 
 - times the decode and pose stages and adds them (ms) to the ``timings_ms`` of the result of
   the same scan, in front of the Segmenter's stages;
-- skips a scan that cannot be decoded, has no valid point or has no pose, counts it and reports
-  it (one line) instead of failing the stream;
+- skips a scan that cannot be decoded, has no valid point or has no pose (none, or one that
+  is not a finite rigid transform), counts it and reports it (one line) instead of failing the
+  stream;
 - restarts on a time jump (:func:`motionbev_core.motion.time_jump`: a stamp going back or
-  a gap above ``motion.max_gap_s``): the Segmenter finishes and restarts its window and the pose
-  source is reset before it poses the new scan (KISS-ICP starts a new map).
+  a gap above ``motion.max_gap_s``) and when the scans' ``frame_id`` changes (another sensor's
+  points must not meet the window's): the Segmenter finishes and restarts its window and the
+  pose source is reset before it poses the new scan (KISS-ICP starts a new map).
 
 Errors of the Segmenter itself are not caught: they are bugs, or fatal for the front end.
 """
@@ -26,7 +28,7 @@ from typing import Generic, TypeVar
 from motionbev_core.errors import MotionBEVError, PoseError, PoseUnavailable, ScanError
 from motionbev_core.motion import MotionOutput
 from motionbev_core.poses.source import PoseSource
-from motionbev_core.scan import Result, Scan
+from motionbev_core.scan import Result, Scan, check_pose
 from motionbev_core.segmenter import Segmenter
 from motionbev_core.stamps import split_stamp
 
@@ -81,6 +83,7 @@ class StreamRunner(Generic[M]):
         self.decode = decode
         self.report = report
         self.counts: Counter[str] = Counter()
+        self._frame_id: str | None = None   # that of the last scan the Segmenter took
 
     def push(self, item: M, stale_before_ns: int | None = None) -> Step:
         """Decode, pose and segment one input; the results that became complete (those of
@@ -102,20 +105,25 @@ class StreamRunner(Generic[M]):
         t1 = perf_counter()
         seg = self.segmenter
         jump = seg.time_jump(scan.stamp_ns)
-        if jump is not None:
+        was = self._frame_id
+        frame_change = was is not None and scan.frame_id != was
+        if jump is not None or frame_change:
             self.poses.reset()  # the Segmenter restarts its window for the same reason
         try:
-            scan.pose = self.poses.pose(scan)
+            scan.pose = check_pose(self.poses.pose(scan))  # a NaN / non-rigid one: no pose
         except (PoseUnavailable, PoseError, ScanError) as exc:
             return self._skip(NO_POSE, f"dropped the scan at {_stamp(scan)}: no pose ({exc})", exc)
         t2 = perf_counter()
         scan.timings_ms.update(decode=(t1 - t0) * 1e3, pose=(t2 - t1) * 1e3)
         resets = seg.resets
-        pending = seg.prepare(scan)
+        pending = seg.prepare(scan, restart=frame_change)
+        self._frame_id = scan.frame_id
         restarted = seg.resets != resets
         if restarted:
+            why = f"scan stamp {jump}" if jump is not None else \
+                f"frame_id changed from {was!r} to {scan.frame_id!r}"
             self.counts[RESTART] += 1
-            self.report(StreamEvent(RESTART, f"scan stamp {jump}: motion window restarted, "
+            self.report(StreamEvent(RESTART, f"{why}: motion window restarted, "
                                     f"pose source ({self.poses.name}) reset"))
         return Step(scan, restarted=restarted, pending=pending)
 

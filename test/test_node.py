@@ -206,9 +206,9 @@ def _recording_push(node) -> list:
     pushed = []
     prepare = node.segmenter.prepare
 
-    def record(scan):
+    def record(scan, restart=False):
         pushed.append(scan)
-        return prepare(scan)
+        return prepare(scan, restart=restart)
 
     node.segmenter.prepare = record
     return pushed

@@ -66,9 +66,9 @@ def _drive(tiny_model, node_kwargs=None, frames: int = FRAMES, odometry: bool = 
     pushed = []
     prepare = node.node.segmenter.prepare
 
-    def record(scan):
+    def record(scan, restart=False):
         pushed.append(scan)
-        return prepare(scan)
+        return prepare(scan, restart=restart)
 
     node.node.segmenter.prepare = record
     part = Participant(domain)

@@ -333,8 +333,9 @@ def test_kiss_icp_input_checks_and_degenerate_times():
         odo.register(np.zeros((10, 3)))
     # a zero time span would abort the process inside kiss-icp; it must be a plain scan
     np.testing.assert_array_equal(odo.register(pts, np.zeros(len(pts))), np.eye(4))
-    with pytest.raises(ScanError, match="valid point"):          # no point has a time
+    with pytest.raises(ScanError, match="valid point") as no_time:  # no point has a time
         odo.register(pts, np.full(len(pts), np.nan))
+    assert "the scan's 2000 valid points all have a NaN or Inf time" in str(no_time.value)
     odo.reset()
     np.testing.assert_array_equal(odo.pose, np.eye(4))
     with pytest.raises(ConfigError):

@@ -242,6 +242,7 @@ XYZ_FIELDS = [_field("x", 0, 7), _field("y", 4, 7), _field("z", 8, 7)]
         ({"fields": [*XYZ_FIELDS, _field("range", 22, 6)]}, "does not fit in point_step 24"),
         ({"fields": [*XYZ_FIELDS, _field("n", 12, 7, 4)]}, "does not fit in point_step 24"),
         ({"point_step": 0}, "point_step is 0"),
+        ({"point_step": 2**32 - 1}, "point_step is 4294967295"),   # uint32 max: no dtype
         ({"point_step": 8}, "does not fit in point_step 8"),
         ({"data": np.zeros(95, np.uint8)}, "data has 95 bytes"),
         ({"data": np.zeros(97, np.uint8)}, "data has 97 bytes"),

@@ -106,9 +106,9 @@ def test_kitti_tool_takes_kiss_icp_poses():
     poses: list[np.ndarray] = []
     prepare = seg.prepare
 
-    def record(scan):
+    def record(scan, restart=False):
         poses.append(scan.pose)
-        return prepare(scan)
+        return prepare(scan, restart=restart)
 
     seg.prepare = record
     seq = KittiSequence(seq_dir)

@@ -106,6 +106,20 @@ def test_scan_without_pose_is_rejected(segmenter, frames):
         segmenter.push(Scan(xyz=frames[0].scan.xyz, stamp_ns=1))
 
 
+def test_a_bad_pose_at_a_time_jump_loses_no_pending_scan(segmenter, frames):
+    segmenter.flush()
+    for f in frames[:4]:
+        segmenter.push(f.scan)
+    pending, fill = (4 if segmenter.cfg.motion.mode == "delayed" else 0), segmenter.window_fill
+    bad = Scan(xyz=frames[4].scan.xyz, stamp_ns=frames[0].scan.stamp_ns)  # went back
+    bad.pose = np.full((4, 4), np.nan)          # set after the Scan's own check
+    with pytest.raises(PoseError, match="NaN"):
+        segmenter.push(bad)
+    assert segmenter.window_fill == fill        # the window as it was: nothing flushed
+    results = segmenter.flush()
+    assert [r.scan for r in results] == [f.scan for f in frames[:4]][:pending]
+
+
 def test_empty_and_all_nan_scans_are_labelled(segmenter, frames):
     segmenter.flush()
     pose = frames[0].scan.pose

@@ -124,6 +124,33 @@ def test_a_time_jump_restarts_the_window_and_resets_the_pose_source_first():
     assert runner.counts[RESTART] == 1 and poses.calls.count(("reset", None)) == 1
 
 
+def _two_frames(k: int) -> Scan:
+    """Scans 0-5 from ``lidar_front``, the rest from ``lidar_rear`` (another sensor)."""
+    scan = _fresh(k)
+    scan.frame_id = "lidar_front" if k < 6 else "lidar_rear"
+    return scan
+
+
+@pytest.mark.parametrize("fail", [(), (STAMPS[6],)])
+def test_a_frame_change_restarts_the_window_and_labels_every_scan(fail):
+    # in the delayed window, scans of the first frame must not get the second's channels; the
+    # change counts where the Segmenter takes the first scan of the new frame (7, when 6 has no
+    # pose), and every scan that has a pose is labelled once, in order
+    poses = ScriptedPoses(fail=fail)
+    runner, events = _runner("delayed", poses, _two_frames)
+    steps = [runner.push(k) for k in range(len(FRAMES))]
+    results = [r for s in steps for r in s.results] + runner.flush()
+    first = 7 if fail else 6
+    assert [k for k, s in enumerate(steps) if s.restarted] == [first]
+    assert [r.scan.stamp_ns for r in steps[first].results] == STAMPS[:6]
+    assert [r.scan.stamp_ns for r in results] == [t for t in STAMPS if t not in fail]
+    assert runner.counts[RESTART] == 1 == runner.segmenter.resets
+    assert events[-1].text == ("frame_id changed from 'lidar_front' to 'lidar_rear': motion "
+                               "window restarted, pose source (scripted) reset")
+    at = poses.calls.index(("pose", STAMPS[first]))
+    assert poses.calls[at - 1] == ("reset", None)        # KISS-ICP starts a new map first
+
+
 def test_the_restart_says_why():
     assert time_jump(None, 5, 1.0) is None and time_jump(5, 6, 1.0) is None
     assert time_jump(10**9, 10**9, 1.0) == "repeated the previous scan's (is the clock running?)"
@@ -143,6 +170,36 @@ def test_a_scan_without_pose_is_skipped_counted_and_logged(caplog):
     assert runner.counts == {"frames_in": 4, "frames_out": 3, NO_POSE: 1}
     sec, nsec = divmod(STAMPS[2], 10**9)
     assert caplog.messages == [f"dropped the scan at {sec}.{nsec:09d}: no pose (no odometry)"]
+
+
+class NonFinitePoses(ScriptedPoses):
+    """Ground truth, except a non-finite pose (an interpolation that overflowed) for ``bad``."""
+
+    def __init__(self, bad: int) -> None:
+        super().__init__()
+        self.bad = bad
+
+    def pose(self, scan: Scan) -> np.ndarray:
+        pose = super().pose(scan).copy()
+        if scan.stamp_ns == self.bad:
+            pose[0, 3] = np.inf
+        return pose
+
+
+@pytest.mark.parametrize("mode", ["delayed", "no_delay"])
+def test_a_non_finite_pose_from_the_source_is_no_pose_and_loses_no_other_scan(mode):
+    # scan 6 jumps (its stamp goes back) and its pose is not finite: it alone is skipped, and
+    # the scans pending in a delayed window before it are all labelled
+    back = STAMPS[0] + 1
+    stamps = {k: back if k == 6 else None for k in range(len(FRAMES))}
+    runner, events = _runner(mode, NonFinitePoses(bad=back),
+                             lambda k: _fresh(k, stamps[k]))
+    steps = [runner.push(k) for k in range(len(FRAMES))]
+    results = [r for s in steps for r in s.results] + runner.flush()
+    assert steps[6].skipped is not None and steps[6].skipped.kind == NO_POSE
+    assert "pose contains NaN or Inf" in steps[6].skipped.text
+    assert [r.scan.stamp_ns for r in results] == [s for k, s in enumerate(STAMPS) if k != 6]
+    assert runner.counts[NO_POSE] == 1 and [e.kind for e in events] == [NO_POSE]
 
 
 def test_bad_and_empty_inputs_are_skipped_and_the_stream_goes_on():

@@ -41,6 +41,8 @@ INTENSITY_FIELDS = ("intensity", "reflectivity", "i")
 TIME_FIELDS = ("t", "time", "timestamp", "time_stamp", "offset_time")
 # A float time field whose span over one scan exceeds this many units is taken as nanoseconds.
 FLOAT_TIME_MAX_SECONDS_SPAN = 10.0
+# The largest point_step a record layout can have (numpy's dtype itemsize is a C int).
+MAX_POINT_STEP = 2**31 - 1
 
 
 @dataclass(frozen=True)
@@ -112,8 +114,8 @@ def field_specs(msg: Any) -> list[FieldSpec]:
 
 def cloud_dtype(fields: list[FieldSpec], point_step: int, is_bigendian: bool) -> np.dtype:
     """Structured dtype with explicit offsets and ``itemsize=point_step`` (padding allowed)."""
-    if point_step <= 0:
-        raise CloudFormatError(f"point_step is {point_step} (must be > 0)")
+    if not 0 < point_step <= MAX_POINT_STEP:
+        raise CloudFormatError(f"point_step is {point_step} (must be in 1..{MAX_POINT_STEP})")
     order = ">" if is_bigendian else "<"
     formats = []
     for f in fields:

@@ -64,16 +64,20 @@ class KissIcpOdometry:
         if xyz.ndim != 2 or xyz.shape[1] != 3:
             raise ScanError(f"KISS-ICP input must have shape [N, 3], got {xyz.shape}")
         keep = valid_xyz(xyz)
+        if not keep.any():
+            raise ScanError("KISS-ICP got a scan without a single valid point")
         times = np.empty(0)
         if timestamps is not None:
             times = np.asarray(timestamps, dtype=np.float64).reshape(-1)
             if len(times) != len(xyz):
                 raise ScanError(f"{len(times)} timestamps for {len(xyz)} points")
+            valid = int(keep.sum())
             keep &= np.isfinite(times)
+            if not keep.any():
+                raise ScanError(f"KISS-ICP got no valid point with a finite time: the scan's "
+                                f"{valid} valid points all have a NaN or Inf time")
             times = times[keep]
         points = np.ascontiguousarray(xyz[keep], dtype=np.float64)
-        if len(points) == 0:
-            raise ScanError("KISS-ICP got a scan without a single valid point")
         # kiss-icp aborts the process on a zero time span (0/0 in its normalisation).
         if not self.config.data.deskew or len(times) == 0 or np.ptp(times) <= 0:
             times = np.empty(0)
