@@ -1,10 +1,13 @@
 """Benchmark MotionWindow.push on 120k-point HDL-64-like synthetic scans, 1 and 2 threads.
 
 Run: PYTHONPATH=. python bench/motion_features.py [--frames 60] [--threads 1 2]
+[--azimuth auto|fused|numpy]
 (``MOTIONBEV_MALLOC_TUNING=0``: glibc's default malloc thresholds, as without the node's tuning.)
 Prints ms per push (median, p90) for the reference and network-grid paths after warm-up, per
 MotionWindow thread count (the Segmenter gives it ``model.num_threads``, default 2), and the
-per-cell max/min reduction backends measured on the same cell keys (one thread).
+per-cell max/min reduction backends measured on the same cell keys (one thread). ``--azimuth``
+picks how the cell keys get their azimuth (``motion_kernels.FUSED_ATAN2``; the keys are the same):
+the fused polynomial or numpy's arctan2 (auto: the fused one where numpy's loop is scalar).
 """
 
 from __future__ import annotations
@@ -21,7 +24,7 @@ from collections.abc import Callable  # noqa: E402
 import numpy as np  # noqa: E402
 import torch  # noqa: E402
 
-from motionbev_core import allocator  # noqa: E402
+from motionbev_core import allocator, motion_kernels  # noqa: E402
 from motionbev_core.config import GridConfig, MotionConfig  # noqa: E402
 from motionbev_core.motion import MotionWindow  # noqa: E402
 from motionbev_core.motion_kernels import span_into, warm_up  # noqa: E402
@@ -138,7 +141,11 @@ def main() -> None:
     parser.add_argument("--warmup", type=int, default=10)
     parser.add_argument("--threads", type=int, nargs="+", default=[1, 2],
                         help="MotionWindow thread counts to time")
+    parser.add_argument("--azimuth", choices=("auto", "fused", "numpy"), default="auto",
+                        help="cell keys' azimuth: the fused polynomial or numpy's arctan2")
     args = parser.parse_args()
+    if args.azimuth != "auto":
+        motion_kernels.FUSED_ATAN2 = args.azimuth == "fused"
     tuned = allocator.tune()
     torch.set_num_threads(1)
     warm_up()
@@ -146,7 +153,9 @@ def main() -> None:
     points = np.mean([len(xyz) for xyz, _ in seq])
     print(f"{len(seq)} synthetic scans, {points:,.0f} points each on average, "
           f"window N=8, torch threads {torch.get_num_threads()}, BLAS/OMP threads 1, "
-          f"malloc tuning {'on' if tuned else 'off'}")
+          f"malloc tuning {'on' if tuned else 'off'}, azimuth "
+          f"{'fused polynomial' if motion_kernels.FUSED_ATAN2 else 'numpy arctan2'} "
+          f"(numpy's float32 arctan2 loop: {motion_kernels.numpy_atan2_loop()})")
     print("(cpu = this process's CPU time; it differs from wall time when the cores are shared)")
     windows = {(grid, mode, n): MotionWindow(MotionConfig(feature_grid=grid, mode=mode),
                                              GridConfig(), threads=n)

@@ -34,6 +34,7 @@ from motionbev_core.errors import ConfigError, ScanError
 from motionbev_core.grid import PolarGrid, float32_bound
 from motionbev_core.motion_causal import CausalChannels
 from motionbev_core.motion_kernels import (
+    azimuth_binned,
     gather_into,
     network_keys,
     point_major_into,
@@ -116,10 +117,12 @@ class ReferenceImage:
 
     def cell_keys(self, xyz: np.ndarray) -> np.ndarray:
         x, y, z = xyz
-        keys = np.empty(len(x), dtype=np.int32)
-        reference_keys(x, y, z, np.arctan2(y, x), self._consts, self.shape[0], self.shape[1],
-                       self._limit_yaw, keys)
-        return keys
+        return azimuth_binned(x, y, z, self._bin_at)
+
+    def _bin_at(self, x: np.ndarray, y: np.ndarray, z: np.ndarray, yaw: np.ndarray,
+                out: np.ndarray) -> None:
+        reference_keys(x, y, z, yaw, self._consts, self.shape[0], self.shape[1],
+                       self._limit_yaw, out)
 
 
 class NetworkImage:
@@ -160,10 +163,12 @@ class NetworkImage:
 
     def cell_keys(self, xyz: np.ndarray) -> np.ndarray:
         x, y, z = xyz
-        keys = np.empty(len(x), dtype=np.int32)
-        network_keys(x, y, z, np.arctan2(y, x), self._bounds32, self._fast32, self._exact64,
-                     self.cfg.phi_bins, self.num_cells, keys)
-        return keys
+        return azimuth_binned(x, y, z, self._bin_at)
+
+    def _bin_at(self, x: np.ndarray, y: np.ndarray, z: np.ndarray, phi: np.ndarray,
+                out: np.ndarray) -> None:
+        network_keys(x, y, z, phi, self._bounds32, self._fast32, self._exact64,
+                     self.cfg.phi_bins, self.num_cells, out)
 
 
 @dataclass

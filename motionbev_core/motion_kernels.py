@@ -8,6 +8,7 @@ per-cell max / min do not depend on the order of the points.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from typing import Any
 
 import numba
@@ -17,6 +18,57 @@ import numpy as np
 JIT_OPTIONS: dict[str, Any] = {"nogil": True, "cache": True, "error_model": "numpy"}
 
 
+# Azimuths: the keys depend on numpy's float32 ``arctan2(y, x)``, which is a scalar libm call
+# per point on a CPU without AVX-512 (about 5 ms for 120k points, eight scans a push). The
+# kernels first bin every point at ``fast_atan2(y, x)`` -/+ ATAN2_SLACK; where the two agree
+# (the key is monotonic in the azimuth) numpy's value, within the slack, gives the same key.
+# The rest (about 0.1 % of the points, and every point with x or y exactly 0, where the sign of
+# a zero picks +-pi) are marked -1 and binned again from numpy's arctan2 (``azimuth_binned``).
+# Where numpy runs arctan2 on a SIMD loop (AVX-512), numpy's value is used: there a fused
+# polynomial was slower (session 8: 0.65 against 0.48 ms a scan).
+ATAN2_SLACK = 1e-5   # rad; fast_atan2 and numpy's float32 arctan2 are each within 3e-7 of atan2
+NO_AZIMUTH = np.empty(0, dtype=np.float32)   # the ``yaw`` / ``phi`` of a first, approximate pass
+
+
+def numpy_atan2_loop() -> str:
+    """The loop numpy runs its float32 arctan2 on here ("baseline(...)": scalar), or "unknown"."""
+    try:
+        from numpy.lib.introspect import opt_func_info
+        loop: str = opt_func_info(func_name="arctan2")["arctan2"]["fff"]["current"]
+    except (ImportError, KeyError):   # numpy without introspection
+        return "unknown"
+    return loop
+
+
+FUSED_ATAN2 = numpy_atan2_loop().startswith("baseline")   # bin at fast_atan2 first (above)
+
+
+@numba.njit(inline="always", **JIT_OPTIONS)
+def fast_atan2(y: np.float32, x: np.float32) -> np.float32:
+    """float32 atan2 (within 3e-7 rad): octant reduction, then a degree-9 odd polynomial of
+    atan on [-tan(pi/8), tan(pi/8)] (Cephes' atanf coefficients). Branch-free, vectorisable."""
+    ax, ay = abs(x), abs(y)
+    big, small = max(ax, ay), min(ax, ay)
+    a = small / big if big > 0 else np.float32(0.0)
+    shift = a > np.float32(0.41421356)                 # tan(pi/8)
+    t = (a - np.float32(1.0)) / (a + np.float32(1.0)) if shift else a
+    z = t * t
+    p = ((((np.float32(8.05374449538e-2) * z - np.float32(1.38776856032e-1)) * z
+           + np.float32(1.99777106478e-1)) * z - np.float32(3.33329491539e-1)) * z) * t + t
+    r = p + np.float32(np.pi / 4) if shift else p
+    r = np.float32(np.pi / 2) - r if ay > ax else r
+    r = np.float32(np.pi) - r if x < 0 else r
+    return -r if y < 0 else r
+
+
+@numba.njit(inline="always", **JIT_OPTIONS)
+def _floor_bin(v: np.float32, last: np.float32, cap: np.float32) -> np.int32:
+    """floor(v) clamped to [-cap, last], as an int32 truncation corrected by one."""
+    v = max(min(v, last), -cap)
+    i = np.int32(v)
+    return i - np.int32(1) if np.float32(i) > v else i
+
+
 @numba.njit(**JIT_OPTIONS)
 def reference_keys(x: np.ndarray, y: np.ndarray, z: np.ndarray, yaw: np.ndarray,
                    consts: np.ndarray, rows: int, cols: int, limit_yaw: bool,
@@ -24,9 +76,10 @@ def reference_keys(x: np.ndarray, y: np.ndarray, z: np.ndarray, yaw: np.ndarray,
     """Keys of the authors' generator image (``ReferenceImage.cell_keys``) into int32 ``out``.
 
     ``consts`` float32: range_min, range_max, z_min, z_max, yaw_limit, range_max - range_min.
-    ``yaw`` is numpy's float32 ``arctan2(y, x)`` (computed outside: numba's differs in ulps).
-    Branch-free, floors as int32 truncations corrected by one, the key in float32 as the
-    generator computes it (so that the compiler can vectorise the loop).
+    ``yaw`` is numpy's float32 ``arctan2(y, x)`` (numba's differs in ulps), or ``NO_AZIMUTH``
+    for the approximate pass (unsure points -1, see ATAN2_SLACK). Branch-free, floors as int32
+    truncations corrected by one, the key in float32 as the generator computes it (so that the
+    compiler can vectorise the loop).
     """
     r_min, r_max, z_min, z_max, limit, span = (consts[0], consts[1], consts[2], consts[3],
                                                consts[4], consts[5])
@@ -37,17 +90,21 @@ def reference_keys(x: np.ndarray, y: np.ndarray, z: np.ndarray, yaw: np.ndarray,
     last_col, last_row = np.float32(cols - 1), np.float32(rows - 1)
     cap = np.float32(2.0**30)
     outside = np.int32(rows * cols)
+    exact = len(yaw) > 0
+    slack = np.float32(0.0 if exact else ATAN2_SLACK)
     for i in range(len(x)):
         rho = np.sqrt((x[i] * x[i] + y[i] * y[i]) + z[i] * z[i])
         valid = (r_min < rho) & (rho < r_max) & (z_min < z[i]) & (z[i] < z_max)
-        valid &= (y_lo < yaw[i]) & (yaw[i] < y_hi)
-        col = max(min((one - (rho - r_min) / span) * f_cols, last_col), -cap)
-        row = max(min((yaw[i] / limit + one) * half * f_rows, last_row), -cap)
-        i_col, i_row = np.int32(col), np.int32(row)
-        i_col = i_col - np.int32(1) if np.float32(i_col) > col else i_col
-        i_row = i_row - np.int32(1) if np.float32(i_row) > row else i_row
+        i_col = _floor_bin((one - (rho - r_min) / span) * f_cols, last_col, cap)
+        at = yaw[i] if exact else fast_atan2(y[i], x[i])
+        lo, hi = at - slack, at + slack
+        i_row = _floor_bin((lo / limit + one) * half * f_rows, last_row, cap)
+        sure_row = i_row == _floor_bin((hi / limit + one) * half * f_rows, last_row, cap)
+        ok_lo = valid & (y_lo < lo) & (lo < y_hi)
+        ok_hi = valid & (y_lo < hi) & (hi < y_hi)
+        sure = exact | ((ok_lo == ok_hi) & (sure_row | ~ok_lo) & (x[i] != 0) & (y[i] != 0))
         key = np.int32(np.float32(i_row) * f_cols + np.float32(i_col))
-        out[i] = key if valid else outside
+        out[i] = (key if ok_lo else outside) if sure else np.int32(-1)
 
 
 @numba.njit(**JIT_OPTIONS)
@@ -61,7 +118,8 @@ def network_keys(x: np.ndarray, y: np.ndarray, z: np.ndarray, phi: np.ndarray,
     ``exact`` float64: rho_min, phi_min, phi_max, rho width, phi width. Bins come from float32
     rho and phi in one branch-free pass; a point within the tolerance of a bin edge is marked
     and binned in float64 afterwards (PolarGrid's steps). Points outside get ``outside``.
-    ``phi`` is numpy's float32 ``arctan2(y, x)``.
+    ``phi`` is numpy's float32 ``arctan2(y, x)``, or ``NO_AZIMUTH`` for the approximate pass
+    (unsure points, those near an edge included, -1: see ATAN2_SLACK).
     """
     # constants in locals (loads from arrays that may alias ``out`` can stop vectorisation)
     r_lo, r_hi, z_lo, z_hi, p_lo, p_hi = (bounds[0], bounds[1], bounds[2], bounds[3],
@@ -69,24 +127,53 @@ def network_keys(x: np.ndarray, y: np.ndarray, z: np.ndarray, phi: np.ndarray,
     r_off, p_off, r_scale, p_scale, tol = fast[0], fast[1], fast[2], fast[3], fast[4]
     cap = np.float32(2.0**30)
     width, key_out = np.int32(phi_bins), np.int32(outside)
+    given = len(phi) > 0
+    slack = np.float32(0.0 if given else ATAN2_SLACK)
     # branch-free, no reduction in the loop (a flag or-ed per point made it 5x slower);
     # int32 truncation (packed conversions)
     for i in range(len(x)):
         rho = np.sqrt(x[i] * x[i] + y[i] * y[i])
         valid = (r_lo <= rho) & (rho <= r_hi) & (z_lo <= z[i]) & (z[i] <= z_hi)
-        valid &= (p_lo <= phi[i]) & (phi[i] <= p_hi)
         u = min(max((rho - r_off) * r_scale, -cap), cap)
-        v = min(max((phi[i] - p_off) * p_scale, -cap), cap)
-        i_u, i_v = np.int32(u), np.int32(v)
+        i_u = np.int32(u)
+        at = phi[i] if given else fast_atan2(y[i], x[i])
+        lo, hi = at - slack, at + slack
+        v = min(max((lo - p_off) * p_scale, -cap), cap)
+        i_v = np.int32(v)
+        sure_v = i_v == np.int32(min(max((hi - p_off) * p_scale, -cap), cap))
+        ok_lo = valid & (p_lo <= lo) & (lo <= p_hi)
+        ok_hi = valid & (p_lo <= hi) & (hi <= p_hi)
+        sure = given | ((ok_lo == ok_hi) & (sure_v | ~ok_lo) & (x[i] != 0) & (y[i] != 0))
         # a fraction below tol (negative coordinates included) is within float32 error of
         # an edge: key -1 marks the point for the float64 pass
-        edge = valid & ((u - np.float32(i_u) < tol) | (v - np.float32(i_v) < tol))
-        out[i] = np.int32(-1) if edge else i_u * width + i_v if valid else key_out
+        edge = ok_lo & ((u - np.float32(i_u) < tol) | (v - np.float32(i_v) < tol))
+        out[i] = np.int32(-1) if edge | ~sure else i_u * width + i_v if ok_lo else key_out
+    if not given:
+        return
     for j in np.flatnonzero(out < 0):   # (a branch per point over all of them: 5x slower)
         rho = np.float64(np.sqrt(x[j] * x[j] + y[j] * y[j]))
         p = min(max(np.float64(phi[j]), exact[1]), exact[2])
         out[j] = (int(np.floor((rho - exact[0]) / exact[3])) * phi_bins
                   + int(np.floor((p - exact[1]) / exact[4])))
+
+
+def azimuth_binned(x: np.ndarray, y: np.ndarray, z: np.ndarray,
+                   bin_points: Callable[..., None]) -> np.ndarray:
+    """int32 keys that ``bin_points(x, y, z, azimuth, out)`` gives at numpy's float32
+    ``arctan2(y, x)``: with FUSED_ATAN2 from the approximate pass (``NO_AZIMUTH``), its unsure
+    (-1) points binned again at numpy's value."""
+    keys = np.empty(len(x), dtype=np.int32)
+    if not FUSED_ATAN2:
+        bin_points(x, y, z, np.arctan2(y, x), keys)
+        return keys
+    bin_points(x, y, z, NO_AZIMUTH, keys)
+    unsure = np.flatnonzero(keys < 0)
+    if len(unsure):
+        ux, uy, uz = x[unsure], y[unsure], z[unsure]
+        exact = np.empty(len(unsure), dtype=keys.dtype)
+        bin_points(ux, uy, uz, np.arctan2(uy, ux), exact)
+        keys[unsure] = exact
+    return keys
 
 
 @numba.njit(**JIT_OPTIONS)

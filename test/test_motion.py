@@ -8,11 +8,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from motionbev_core import motion_kernels
 from motionbev_core.config import GridConfig, MotionConfig
 from motionbev_core.errors import ConfigError, PoseError, ScanError
 from motionbev_core.grid import PolarGrid
 from motionbev_core.motion import MotionWindow
-from motionbev_core.motion_kernels import residual_into
+from motionbev_core.motion_kernels import ATAN2_SLACK, fast_atan2, residual_into
 
 SHARED = Path(__file__).resolve().parents[1].parent / "shared"
 FIXTURE = SHARED / "reference" / "motion_fixture.npz"
@@ -189,6 +190,47 @@ def test_network_cells_are_polar_grid_columns(grid: GridConfig) -> None:
     assert inside.sum() > 50_000 and (~inside).sum() > 5_000
     np.testing.assert_array_equal(keys[inside], proj.cell_key[inside])
     assert (keys[~inside] == grid.rho_bins * grid.phi_bins).all()
+
+
+def test_fast_atan2_is_within_its_slack_of_numpy() -> None:
+    rng = np.random.default_rng(5)
+    xy = rng.normal(0, 1, (2, 200_000)) * 10.0 ** rng.uniform(-20, 20, (2, 200_000))
+    x, y = xy.astype(np.float32)
+    got = np.array([fast_atan2(b, a) for a, b in zip(x[:20_000], y[:20_000], strict=True)])
+    truth = np.arctan2(y[:20_000].astype(np.float64), x[:20_000].astype(np.float64))
+    assert np.abs(got - truth).max() < 3e-7
+    assert np.abs(np.arctan2(y, x) - np.arctan2(y.astype(np.float64), x)).max() < 3e-7
+    assert ATAN2_SLACK > 10 * 6e-7      # the two errors together, with a margin
+
+
+def _azimuth_probes(phi_bins: tuple[int, ...]) -> np.ndarray:
+    """Points [3, M] at every azimuth bin edge of the given bin counts (over -pi..pi) and one
+    float32 step aside, on the axes with signed zeros, and at random."""
+    rng = np.random.default_rng(11)
+    edges = np.concatenate([np.linspace(-np.pi, np.pi, n + 1) for n in phi_bins])
+    az = np.concatenate([np.nextafter(edges.astype(np.float32), np.float32(s))
+                         for s in (-9, 0, 9)]).astype(np.float64)
+    r = rng.uniform(1.0, 60.0, len(az))
+    on_edges = np.stack([r * np.cos(az), r * np.sin(az), rng.uniform(-2.5, 1.0, len(az))])
+    zero = np.float32([0.0, -0.0])
+    axes = np.array([[a, b, -1.0] for a in (*zero, 7.0, -7.0) for b in (*zero, 7.0, -7.0)]).T
+    scattered = rng.uniform([-70, -70, -4], [70, 70, 3], (50_000, 3)).T
+    return np.ascontiguousarray(np.hstack([on_edges, axes, scattered]), dtype=np.float32)
+
+
+@pytest.mark.parametrize("fused", [True, False])
+@pytest.mark.parametrize("grid", ["reference", "network"])
+def test_cell_keys_equal_those_at_numpys_arctan2(grid: str, fused: bool,
+                                                 monkeypatch: pytest.MonkeyPatch) -> None:
+    # the fused pass bins at a fast atan2 and re-bins the points it cannot be sure of: the keys
+    # must be those of numpy's float32 arctan2, at bin edges and on the axes (signed zeros)
+    monkeypatch.setattr(motion_kernels, "FUSED_ATAN2", fused)
+    geometry = MotionWindow(MotionConfig(feature_grid=grid), GridConfig()).geometry
+    xyz = _azimuth_probes((360, 128, GridConfig().phi_bins))
+    want = np.empty(xyz.shape[1], dtype=np.int32)
+    geometry._bin_at(xyz[0], xyz[1], xyz[2], np.arctan2(xyz[1], xyz[0]), want)
+    assert len(np.unique(want)) > 1000
+    np.testing.assert_array_equal(geometry.cell_keys(xyz), want)
 
 
 # --- a synthetic street: static ground and walls, one moving box, moving sensor ----------
