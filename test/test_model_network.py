@@ -7,7 +7,7 @@ import json
 import pytest
 import torch
 import torch.nn.functional as F
-from helpers.models import TINY, random_inputs, random_net
+from helpers.models import FIXTURE_LOGIT_ATOL, TINY, random_inputs, random_net
 
 from motionbev_core.config import GridConfig
 from motionbev_core.errors import ConfigError
@@ -59,7 +59,8 @@ def test_fixture_parity(fixture, reference_net, scripted):
     with torch.inference_mode():
         logits = net(*inputs)
     assert logits.shape == fixture["point_logits"].shape and logits.dtype == torch.float32
-    assert (logits - fixture["point_logits"]).abs().max().item() < 1e-4
+    assert (logits - fixture["point_logits"]).abs().max().item() < FIXTURE_LOGIT_ATOL
+    assert torch.equal(logits.argmax(dim=1), fixture["point_labels"])
     assert torch.equal(logits.argmax(dim=1), fixture["point_labels"])
 
 

@@ -9,7 +9,7 @@ import sys
 import numpy as np
 import pytest
 import torch
-from helpers.models import TINY, random_inputs, random_net
+from helpers.models import FIXTURE_LOGIT_ATOL, TINY, random_inputs, random_net
 
 from motionbev_core.config import MotionBEVConfig
 from motionbev_core.errors import ConfigError, ModelConfigError
@@ -180,7 +180,7 @@ def test_imported_authors_weights_reproduce_the_fixture(tmp_path, shared_dir):
         logits = loaded.module(torch.from_numpy(proj.features), fixture["motion"],
                                torch.from_numpy(proj.index),
                                torch.zeros(len(points), dtype=torch.int64), 1)
-    assert (logits - fixture["point_logits"]).abs().max().item() < 1e-4
+    assert (logits - fixture["point_logits"]).abs().max().item() < FIXTURE_LOGIT_ATOL
     assert torch.equal(logits.argmax(dim=1), fixture["point_labels"])
 
 

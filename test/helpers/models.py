@@ -12,6 +12,11 @@ from motionbev_core.model.arch import ArchConfig, get_preset
 from motionbev_core.model.modelfile import config_for_arch, export_model
 from motionbev_core.model.network import MotionBEVNet
 
+# The authors' network on their fixture, float32: the largest logit difference was below 1e-4
+# on AVX-512 CPUs and 2.1e-4 on an AVX2-only one (Zen 3, other convolution kernels, with or
+# without oneDNN); a wrong layer differs by 0.1 or more. The labels must match exactly.
+FIXTURE_LOGIT_ATOL = 5e-4
+
 # A tiny architecture: phi 32 so that every level has an even width (exact phi-shift
 # equivariance by 16 columns); rho 20 is odd after two poolings (20 -> 10 -> 5 -> 2 -> 1).
 TINY = ArchConfig("tiny", motion_channels=3, grid_size=(20, 32, 4), width=4,
