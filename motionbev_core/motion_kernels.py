@@ -63,10 +63,11 @@ def fast_atan2(y: np.float32, x: np.float32) -> np.float32:
 
 @numba.njit(inline="always", **JIT_OPTIONS)
 def _floor_bin(v: np.float32, last: np.float32, cap: np.float32) -> np.int32:
-    """floor(v) clamped to [-cap, last], as an int32 truncation corrected by one."""
+    """floor(v) clamped to [-cap, last], as an int32 truncation corrected by one. (int32 all
+    the way: numba makes int32 - int32 an int64, and AVX2 has no packed int64 -> float32.)"""
     v = max(min(v, last), -cap)
     i = np.int32(v)
-    return i - np.int32(1) if np.float32(i) > v else i
+    return np.int32(i - np.int32(1)) if np.float32(i) > v else i
 
 
 @numba.njit(**JIT_OPTIONS)
@@ -147,7 +148,8 @@ def network_keys(x: np.ndarray, y: np.ndarray, z: np.ndarray, phi: np.ndarray,
         # a fraction below tol (negative coordinates included) is within float32 error of
         # an edge: key -1 marks the point for the float64 pass
         edge = ok_lo & ((u - np.float32(i_u) < tol) | (v - np.float32(i_v) < tol))
-        out[i] = np.int32(-1) if edge | ~sure else i_u * width + i_v if ok_lo else key_out
+        key = np.int32(i_u * width + i_v)   # (int32: numba's int32 product is an int64)
+        out[i] = np.int32(-1) if edge | ~sure else key if ok_lo else key_out
     if not given:
         return
     for j in np.flatnonzero(out < 0):   # (a branch per point over all of them: 5x slower)

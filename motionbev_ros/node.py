@@ -354,7 +354,8 @@ class MotionBEVNode(Node):
         if seg.dropped_stale != stale:
             self.stats.count("dropped_stale", seg.dropped_stale - stale)
             self._log.warn("stale", f"dropped {seg.dropped_stale - stale} label(s) older than "
-                           f"max_label_age_s {p.max_label_age_s} s (the worker is behind)")
+                           f"max_label_age_s {p.max_label_age_s} s against the newest cloud's "
+                           "stamp (the worker is behind, or the stamps jumped ahead)")
         newest = step.scan.stamp_ns if step.scan is not None else self._newest_stamp_ns
         assert newest is not None, "a flush follows a cloud"
         for result in step.results:
