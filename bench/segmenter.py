@@ -182,6 +182,9 @@ def main() -> None:
                 if standin and results:
                     authors.append(results[-1].timings_ms["total"]
                                    / time_authors(net, seg, f.points))
+            if not stages:
+                raise SystemExit(f"{arch_name}: no scan labelled in {args.frames} frames (the "
+                                 "delayed window needs more): raise --frames")
             if authors:
                 print(f"{arch_name}: Segmenter total / authors' forward stand-in, same scans: "
                       f"median {np.median(authors):.2f}x ({len(authors)} scans)")
