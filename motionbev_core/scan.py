@@ -103,13 +103,21 @@ def rows_of(array: np.ndarray, idx: np.ndarray) -> np.ndarray:
     return np.take(array, idx, axis=0)
 
 
+# No map frame is this large (ECEF coordinates are within the Earth's 6.4e6 m): a pose beyond it
+# is broken odometry (and beyond 3.4e38 m it would overflow the motion window's float32).
+MAX_TRANSLATION_M = 1e9
+
+
 def check_pose(pose: np.ndarray, tol: float = 1e-3) -> np.ndarray:
-    """Return ``pose`` as float64 [4, 4] after checking it is a finite rigid transform."""
+    """Return ``pose`` as float64 [4, 4] after checking it is a finite rigid transform with a
+    translation within MAX_TRANSLATION_M."""
     arr = np.asarray(pose, dtype=np.float64)
     if arr.shape != (4, 4):
         raise PoseError(f"pose must be a 4x4 matrix, got shape {arr.shape}")
     if not np.isfinite(arr).all():
         raise PoseError("pose contains NaN or Inf")
+    if (far := np.abs(arr[:3, 3]).max()) > MAX_TRANSLATION_M:
+        raise PoseError(f"pose translation of {far:.3g} m is beyond {MAX_TRANSLATION_M:.0e} m")
     rot = arr[:3, :3]
     if not np.allclose(arr[3], [0.0, 0.0, 0.0, 1.0], atol=tol):
         raise PoseError(f"pose last row must be [0 0 0 1], got {arr[3].tolist()}")

@@ -6,8 +6,8 @@ The node, the bag tool and the KITTI tool each feed their own inputs to one
 - times the decode and pose stages and adds them (ms) to the ``timings_ms`` of the result of
   the same scan, in front of the Segmenter's stages;
 - skips a scan that cannot be decoded, has no valid point or has no pose (none, or one that
-  is not a finite rigid transform), counts it and reports it (one line) instead of failing the
-  stream;
+  is not a finite rigid transform within 1e9 m), counts it and reports it (one line) instead
+  of failing the stream;
 - restarts on a time jump (:func:`motionbev_core.motion.time_jump`: a stamp going back or
   a gap above ``motion.max_gap_s``) and when the scans' ``frame_id`` changes (another sensor's
   points must not meet the window's): the Segmenter finishes and restarts its window and the

@@ -11,7 +11,6 @@ import pytest
 from motionbev_core.errors import ConfigError, PoseError, PoseUnavailable, ScanError
 from motionbev_core.poses.interpolate import PoseInterpolator, PoseNotYetAvailable, pose_from_msg
 from motionbev_core.poses.kiss_icp import KissIcpOdometry
-from motionbev_core.scan import check_pose
 from motionbev_core.transforms import (
     matrix_from_quat,
     pose_from_odometry_fields,
@@ -183,23 +182,17 @@ def test_interpolator_applies_the_base_to_sensor_extrinsic():
     np.testing.assert_allclose(interp.at(0)[:3, 3], [3.0, 5.0, 1.5], atol=1e-12)
 
 
-@pytest.mark.filterwarnings("error")
-@pytest.mark.parametrize("base_to_sensor", [None, pose_from_xyzrpy(1e308, 0, 0, 0, 0, 0)])
-def test_huge_translations_give_a_non_finite_pose_without_a_numpy_warning(base_to_sensor):
-    # finite poses whose interpolation (or extrinsic) overflows: the pose is NaN / inf, which
-    # check_pose (the stream's, before a scan is used) refuses; no RuntimeWarning on the way
-    interp = PoseInterpolator(base_to_sensor=base_to_sensor)
-    interp.add(0, pose_from_xyzrpy(-1.7e308, 0, 0, 0, 0, 0))
-    interp.add(100_000_000, pose_from_xyzrpy(1.7e308, 0, 0, 0, 0, 0))
-    pose = interp.at(50_000_000)
-    assert not np.isfinite(pose).all()
-    with pytest.raises(PoseError):
-        check_pose(pose)
-
-
 def test_interpolator_rejects_bad_input():
     with pytest.raises(PoseError):
         PoseInterpolator().add(0, np.diag([2.0, 1.0, 1.0, 1.0]))
+    # broken odometry far beyond any map frame (interpolating it would overflow), and extrinsics
+    with pytest.raises(PoseError, match=r"translation of 1.7e\+308 m is beyond 1e\+09 m"):
+        PoseInterpolator().add(0, pose_from_xyzrpy(1.7e308, 0, 0, 0, 0, 0))
+    with pytest.raises(PoseError, match="beyond"):
+        PoseInterpolator(base_to_sensor=pose_from_xyzrpy(0, -2e9, 0, 0, 0, 0))
+    interp = PoseInterpolator()   # an Earth-centred (ECEF) frame is a map frame
+    interp.add(0, pose_from_xyzrpy(4.2e6, 0.17e6, 4.8e6, 0, 0, 0))
+    np.testing.assert_allclose(interp.at(0)[:3, 3], [4.2e6, 0.17e6, 4.8e6])
     with pytest.raises(ConfigError):
         PoseInterpolator(max_gap_s=-1)
 

@@ -172,32 +172,35 @@ def test_a_scan_without_pose_is_skipped_counted_and_logged(caplog):
     assert caplog.messages == [f"dropped the scan at {sec}.{nsec:09d}: no pose (no odometry)"]
 
 
-class NonFinitePoses(ScriptedPoses):
-    """Ground truth, except a non-finite pose (an interpolation that overflowed) for ``bad``."""
+class BadPoses(ScriptedPoses):
+    """Ground truth, except for ``bad``: a translation of ``value`` (inf: an interpolation that
+    overflowed; finite and huge: broken odometry)."""
 
-    def __init__(self, bad: int) -> None:
+    def __init__(self, bad: int, value: float) -> None:
         super().__init__()
-        self.bad = bad
+        self.bad, self.value = bad, value
 
     def pose(self, scan: Scan) -> np.ndarray:
         pose = super().pose(scan).copy()
         if scan.stamp_ns == self.bad:
-            pose[0, 3] = np.inf
+            pose[0, 3] = self.value
         return pose
 
 
+@pytest.mark.parametrize(("value", "why"), [(np.inf, "pose contains NaN or Inf"),
+                                            (1e300, "translation of 1e+300 m is beyond 1e+09 m")])
 @pytest.mark.parametrize("mode", ["delayed", "no_delay"])
-def test_a_non_finite_pose_from_the_source_is_no_pose_and_loses_no_other_scan(mode):
-    # scan 6 jumps (its stamp goes back) and its pose is not finite: it alone is skipped, and
-    # the scans pending in a delayed window before it are all labelled
+def test_a_bad_pose_from_the_source_is_no_pose_and_loses_no_other_scan(mode, value, why):
+    # scan 6 jumps (its stamp goes back) and its pose is bad: it alone is skipped, and the
+    # scans pending in a delayed window before it are all labelled
     back = STAMPS[0] + 1
     stamps = {k: back if k == 6 else None for k in range(len(FRAMES))}
-    runner, events = _runner(mode, NonFinitePoses(bad=back),
+    runner, events = _runner(mode, BadPoses(bad=back, value=value),
                              lambda k: _fresh(k, stamps[k]))
     steps = [runner.push(k) for k in range(len(FRAMES))]
     results = [r for s in steps for r in s.results] + runner.flush()
     assert steps[6].skipped is not None and steps[6].skipped.kind == NO_POSE
-    assert "pose contains NaN or Inf" in steps[6].skipped.text
+    assert why in steps[6].skipped.text
     assert [r.scan.stamp_ns for r in results] == [s for k, s in enumerate(STAMPS) if k != 6]
     assert runner.counts[NO_POSE] == 1 and [e.kind for e in events] == [NO_POSE]
 

@@ -145,8 +145,7 @@ class PoseInterpolator:
 
     def _interpolate(self, i: int, j: int, stamp_ns: int) -> np.ndarray:
         u = (stamp_ns - self._stamps[i]) / (self._stamps[j] - self._stamps[i])
-        with np.errstate(over="ignore", invalid="ignore"):   # huge translations: inf / NaN,
-            trans = self._trans[i] + u * (self._trans[j] - self._trans[i])   # refused downstream
+        trans = self._trans[i] + u * (self._trans[j] - self._trans[i])
         return self._output(trans, slerp(self._quats[i], self._quats[j], u))
 
     def _extrapolate(self, nearest: int, other: int, stamp_ns: int) -> np.ndarray:
@@ -161,10 +160,7 @@ class PoseInterpolator:
         pose = np.eye(4)
         pose[:3, :3] = matrix_from_quat(quat)
         pose[:3, 3] = trans
-        if self.base_to_sensor is None:
-            return pose
-        with np.errstate(over="ignore", invalid="ignore"):   # as in _interpolate
-            return pose @ self.base_to_sensor
+        return pose if self.base_to_sensor is None else pose @ self.base_to_sensor
 
     def _trim(self) -> None:
         horizon = self._stamps[-1] - self.max_age_ns
