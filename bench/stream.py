@@ -32,11 +32,11 @@ class FiniteOnlySegmenter:
         self.resets = 0
         self._last: int | None = None
 
-    def time_jump(self, stamp_ns: int) -> str | None:
-        return time_jump(self._last, stamp_ns, self.cfg.motion.max_gap_s)
+    def restart_reason(self, scan: Scan) -> str | None:
+        return time_jump(self._last, scan.stamp_ns, self.cfg.motion.max_gap_s)
 
     def prepare(self, scan: Scan) -> list[MotionOutput]:
-        self.resets += int(self.time_jump(scan.stamp_ns) is not None)
+        self.resets += int(self.restart_reason(scan) is not None)
         self._last = scan.stamp_ns
         scan.finite.any()
         return []

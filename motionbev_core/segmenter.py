@@ -205,6 +205,7 @@ class Segmenter:
         self.unscored = 0       # in-grid points the predictor gave no finite probability (255)
         self.dropped_stale = 0  # results dropped uninferred: older than push's stale_before_ns
         self._last_stamp_ns: int | None = None
+        self._frame_id: str | None = None      # the last scan's (None after a flush, as the stamp)
         self._stamps: deque[int] = deque(maxlen=self.cfg.motion.window)
 
     @property
@@ -245,19 +246,19 @@ class Segmenter:
         """
         return self.infer(self.prepare(scan), stale_before_ns)
 
-    def prepare(self, scan: Scan, restart: bool = False) -> list[MotionOutput]:
+    def prepare(self, scan: Scan) -> list[MotionOutput]:
         """The stages before the network (projection, motion window) for one scan; returns the
         scans whose motion channels became complete, for :meth:`infer`. ``push`` is the two in
         one; a pipeline may run ``prepare`` of one scan while ``infer`` runs on an earlier one
-        (they share no state), each from one thread at a time. The window restarts at a time
-        jump, or where ``restart`` says so (the scan's frame changed)."""
+        (they share no state), each from one thread at a time. The window restarts first where
+        :meth:`restart_reason` gives a reason."""
         if scan.pose is None:
             raise PoseError(f"scan at stamp {scan.stamp_ns} ns has no pose")
-        pose = check_pose(scan.pose)  # before a time jump's flush: a bad pose loses nothing
-        jump = restart or self.time_jump(scan.stamp_ns) is not None
-        outputs = self.prepare_flush() if jump else []
-        self.resets += int(jump)
-        self._last_stamp_ns = scan.stamp_ns
+        pose = check_pose(scan.pose)  # before a restart's flush: a bad pose loses nothing
+        restart = self.restart_reason(scan) is not None
+        outputs = self.prepare_flush() if restart else []
+        self.resets += int(restart)
+        self._last_stamp_ns, self._frame_id = scan.stamp_ns, scan.frame_id
         self._stamps.append(scan.stamp_ns)
         t0 = time.perf_counter()
         finite = scan.finite
@@ -300,10 +301,16 @@ class Segmenter:
         """Time jump or pose loss: finish the pending scans, then start a fresh window."""
         return self.flush(stale_before_ns)
 
-    def time_jump(self, stamp_ns: int) -> str | None:
-        """Why a scan at ``stamp_ns`` would restart the window (a stamp going back or repeating,
-        a gap: :func:`motion.time_jump`), or None."""
-        return time_jump(self._last_stamp_ns, stamp_ns, self.cfg.motion.max_gap_s)
+    def restart_reason(self, scan: Scan) -> str | None:
+        """Why ``scan`` would restart the window, or None: its stamp (going back or repeating,
+        a gap: :func:`motion.time_jump`), or a ``frame_id`` other than the last scan's (another
+        sensor's points must not meet the window's)."""
+        jump = time_jump(self._last_stamp_ns, scan.stamp_ns, self.cfg.motion.max_gap_s)
+        if jump is not None:
+            return f"scan stamp {jump}"
+        if self._frame_id is not None and scan.frame_id != self._frame_id:
+            return f"frame_id changed from {self._frame_id!r} to {scan.frame_id!r}"
+        return None
 
     def warmup(self, runs: int = 2) -> None:
         """Label a dummy scan so the first real scans are not slow (TorchScript optimises on
@@ -334,7 +341,7 @@ class Segmenter:
     def prepare_flush(self) -> list[MotionOutput]:
         """The :meth:`prepare` half of :meth:`flush`: every scan still in the window, with the
         channels it has, for :meth:`infer`; the window starts afresh."""
-        self._last_stamp_ns = None
+        self._last_stamp_ns = self._frame_id = None
         self._stamps.clear()
         t0 = time.perf_counter()
         outputs = self.window.flush()

@@ -8,10 +8,11 @@ The node, the bag tool and the KITTI tool each feed their own inputs to one
 - skips a scan that cannot be decoded, has no valid point or has no pose (none, or one that
   is not a finite rigid transform within 1e9 m), counts it and reports it (one line) instead
   of failing the stream;
-- restarts on a time jump (:func:`motionbev_core.motion.time_jump`: a stamp going back or
-  a gap above ``motion.max_gap_s``) and when the scans' ``frame_id`` changes (another sensor's
-  points must not meet the window's): the Segmenter finishes and restarts its window and the
-  pose source is reset before it poses the new scan (KISS-ICP starts a new map).
+- restarts where :meth:`Segmenter.restart_reason` says so (a time jump,
+  :func:`motionbev_core.motion.time_jump`: a stamp going back or a gap above
+  ``motion.max_gap_s``; a change of the scans' ``frame_id``): the Segmenter finishes and
+  restarts its window and the pose source is reset before it poses the new scan (KISS-ICP
+  starts a new map).
 
 Errors of the Segmenter itself are not caught: they are bugs, or fatal for the front end.
 """
@@ -83,7 +84,6 @@ class StreamRunner(Generic[M]):
         self.decode = decode
         self.report = report
         self.counts: Counter[str] = Counter()
-        self._frame_id: str | None = None   # that of the last scan the Segmenter took
 
     def push(self, item: M, stale_before_ns: int | None = None) -> Step:
         """Decode, pose and segment one input; the results that became complete (those of
@@ -104,10 +104,8 @@ class StreamRunner(Generic[M]):
             return self._skip(EMPTY_SCAN, f"skipped the scan at {_stamp(scan)}: {what}")
         t1 = perf_counter()
         seg = self.segmenter
-        jump = seg.time_jump(scan.stamp_ns)
-        was = self._frame_id
-        frame_change = was is not None and scan.frame_id != was
-        if jump is not None or frame_change:
+        why = seg.restart_reason(scan)
+        if why is not None:
             self.poses.reset()  # the Segmenter restarts its window for the same reason
         try:
             scan.pose = check_pose(self.poses.pose(scan))  # a NaN / non-rigid one: no pose
@@ -115,17 +113,12 @@ class StreamRunner(Generic[M]):
             return self._skip(NO_POSE, f"dropped the scan at {_stamp(scan)}: no pose ({exc})", exc)
         t2 = perf_counter()
         scan.timings_ms.update(decode=(t1 - t0) * 1e3, pose=(t2 - t1) * 1e3)
-        resets = seg.resets
-        pending = seg.prepare(scan, restart=frame_change)
-        self._frame_id = scan.frame_id
-        restarted = seg.resets != resets
-        if restarted:
-            why = f"scan stamp {jump}" if jump is not None else \
-                f"frame_id changed from {was!r} to {scan.frame_id!r}"
+        pending = seg.prepare(scan)
+        if why is not None:
             self.counts[RESTART] += 1
             self.report(StreamEvent(RESTART, f"{why}: motion window restarted, "
                                     f"pose source ({self.poses.name}) reset"))
-        return Step(scan, restarted=restarted, pending=pending)
+        return Step(scan, restarted=why is not None, pending=pending)
 
     def finish(self, step: Step, stale_before_ns: int | None = None) -> Step:
         """The network and the gate for a step from :meth:`prepare`: its results filled in."""

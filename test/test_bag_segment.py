@@ -230,7 +230,7 @@ def test_failure_midway_leaves_no_output(tmp_path, frames, model_files, monkeypa
     src = make_bag(tmp_path, "mcap", frames[:4])
     calls = []
 
-    def broken(self, scan, restart=False):
+    def broken(self, scan):
         calls.append(scan)
         if len(calls) == 2:
             raise RuntimeError("boom")

@@ -206,9 +206,9 @@ def _recording_push(node) -> list:
     pushed = []
     prepare = node.segmenter.prepare
 
-    def record(scan, restart=False):
+    def record(scan):
         pushed.append(scan)
-        return prepare(scan, restart=restart)
+        return prepare(scan)
 
     node.segmenter.prepare = record
     return pushed

@@ -66,9 +66,9 @@ def _drive(tiny_model, node_kwargs=None, frames: int = FRAMES, odometry: bool = 
     pushed = []
     prepare = node.node.segmenter.prepare
 
-    def record(scan, restart=False):
+    def record(scan):
         pushed.append(scan)
-        return prepare(scan, restart=restart)
+        return prepare(scan)
 
     node.node.segmenter.prepare = record
     part = Participant(domain)

@@ -106,9 +106,9 @@ def test_kitti_tool_takes_kiss_icp_poses():
     poses: list[np.ndarray] = []
     prepare = seg.prepare
 
-    def record(scan, restart=False):
+    def record(scan):
         poses.append(scan.pose)
-        return prepare(scan, restart=restart)
+        return prepare(scan)
 
     seg.prepare = record
     seq = KittiSequence(seq_dir)
