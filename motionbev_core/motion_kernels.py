@@ -70,6 +70,15 @@ def _floor_bin(v: np.float32, last: np.float32, cap: np.float32) -> np.int32:
     return np.int32(i - np.int32(1)) if np.float32(i) > v else i
 
 
+@numba.njit(inline="always", **JIT_OPTIONS)
+def _sure_of_bin(ok_lo: bool, ok_hi: bool, same_bin: bool, x: np.float32,
+                 y: np.float32) -> bool:
+    """Whether numpy's azimuth, within ATAN2_SLACK of the fused one, gives what the slack's low
+    end gave: both ends inside (and in the same bin) or both outside, off the axes (where the
+    sign of a zero picks +-pi)."""
+    return (ok_lo == ok_hi) & (same_bin | ~ok_lo) & (x != 0) & (y != 0)
+
+
 @numba.njit(**JIT_OPTIONS)
 def reference_keys(x: np.ndarray, y: np.ndarray, z: np.ndarray, yaw: np.ndarray,
                    consts: np.ndarray, rows: int, cols: int, limit_yaw: bool,
@@ -103,7 +112,7 @@ def reference_keys(x: np.ndarray, y: np.ndarray, z: np.ndarray, yaw: np.ndarray,
         sure_row = i_row == _floor_bin((hi / limit + one) * half * f_rows, last_row, cap)
         ok_lo = valid & (y_lo < lo) & (lo < y_hi)
         ok_hi = valid & (y_lo < hi) & (hi < y_hi)
-        sure = exact | ((ok_lo == ok_hi) & (sure_row | ~ok_lo) & (x[i] != 0) & (y[i] != 0))
+        sure = exact | _sure_of_bin(ok_lo, ok_hi, sure_row, x[i], y[i])
         key = np.int32(np.float32(i_row) * f_cols + np.float32(i_col))
         out[i] = (key if ok_lo else outside) if sure else np.int32(-1)
 
@@ -144,7 +153,7 @@ def network_keys(x: np.ndarray, y: np.ndarray, z: np.ndarray, phi: np.ndarray,
         sure_v = i_v == np.int32(min(max((hi - p_off) * p_scale, -cap), cap))
         ok_lo = valid & (p_lo <= lo) & (lo <= p_hi)
         ok_hi = valid & (p_lo <= hi) & (hi <= p_hi)
-        sure = given | ((ok_lo == ok_hi) & (sure_v | ~ok_lo) & (x[i] != 0) & (y[i] != 0))
+        sure = given | _sure_of_bin(ok_lo, ok_hi, sure_v, x[i], y[i])
         # a fraction below tol (negative coordinates included) is within float32 error of
         # an edge: key -1 marks the point for the float64 pass
         edge = ok_lo & ((u - np.float32(i_u) < tol) | (v - np.float32(i_v) < tol))
