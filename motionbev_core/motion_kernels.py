@@ -19,13 +19,13 @@ JIT_OPTIONS: dict[str, Any] = {"nogil": True, "cache": True, "error_model": "num
 
 
 # Azimuths: the keys depend on numpy's float32 ``arctan2(y, x)``, which is a scalar libm call
-# per point on a CPU without AVX-512 (about 5 ms for 120k points, eight scans a push). The
-# kernels first bin every point at ``fast_atan2(y, x)`` -/+ ATAN2_SLACK; where the two agree
-# (the key is monotonic in the azimuth) numpy's value, within the slack, gives the same key.
-# The rest (about 0.1 % of the points, and every point with x or y exactly 0, where the sign of
-# a zero picks +-pi) are marked -1 and binned again from numpy's arctan2 (``azimuth_binned``).
-# Where numpy runs arctan2 on a SIMD loop (AVX-512), numpy's value is used: there a fused
-# polynomial was slower (session 8: 0.65 against 0.48 ms a scan).
+# per point on a CPU without AVX-512 (3.4-3.7 ms for 120k points on a quiet Zen 3; eight scans
+# a push). The kernels first bin every point at ``fast_atan2(y, x)`` -/+ ATAN2_SLACK; where the
+# two agree (the key is monotonic in the azimuth) numpy's value, within the slack, gives the
+# same key. The rest (about 0.1 % of the points, and every point with x or y exactly 0, where
+# the sign of a zero picks +-pi) are marked -1 and binned again from numpy's arctan2
+# (``azimuth_binned``). Where numpy runs arctan2 on a SIMD loop (AVX-512), numpy's value is
+# used: there a fused polynomial was slower (session 8: 0.65 against 0.48 ms a scan).
 ATAN2_SLACK = 1e-5   # rad; fast_atan2 and numpy's float32 arctan2 are each within 3e-7 of atan2
 NO_AZIMUTH = np.empty(0, dtype=np.float32)   # the ``yaw`` / ``phi`` of a first, approximate pass
 

@@ -119,8 +119,18 @@ def check_pose(pose: np.ndarray, tol: float = 1e-3) -> np.ndarray:
     if (far := np.abs(arr[:3, 3]).max()) > MAX_TRANSLATION_M:
         raise PoseError(f"pose translation of {far:.3g} m is beyond {MAX_TRANSLATION_M:.0e} m")
     rot = arr[:3, :3]
-    if not np.allclose(arr[3], [0.0, 0.0, 0.0, 1.0], atol=tol):
+    if not _close(arr[3], _LAST_ROW, tol):
         raise PoseError(f"pose last row must be [0 0 0 1], got {arr[3].tolist()}")
-    if not np.allclose(rot @ rot.T, np.eye(3), atol=tol) or np.linalg.det(rot) < 0:
+    if not _close(rot @ rot.T, _EYE3, tol) or np.linalg.det(rot) < 0:
         raise PoseError("pose rotation is not orthonormal with det +1 (non-rigid pose)")
     return arr
+
+
+_LAST_ROW = np.array([0.0, 0.0, 0.0, 1.0])
+_EYE3 = np.eye(3)
+
+
+def _close(a: np.ndarray, b: np.ndarray, tol: float) -> bool:
+    """``np.allclose(a, b, atol=tol)`` for finite ``a`` and non-negative ``b`` (its rule,
+    |a - b| <= tol + 1e-5 b, at a tenth of its cost: check_pose runs several times a scan)."""
+    return not (np.abs(a - b) > tol + 1e-5 * b).any()
