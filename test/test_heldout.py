@@ -7,7 +7,7 @@ import pytest
 
 from motionbev_core.errors import ConfigError
 from motionbev_core.scan import LABEL_MOVING, LABEL_UNKNOWN
-from motionbev_core.sim.classes import BUILDING, BUS, CAR, MOVING_CLASS
+from motionbev_core.sim.classes import BUILDING, BUS, CAR, MOVING_CLASS, TERRAIN, TRUNK, VEGETATION
 from motionbev_core.training.heldout import Tally, main, runtime_for
 
 
@@ -26,6 +26,22 @@ def test_tally_splits_counts_by_band_and_group():
     assert s["all|large < 10 m"]["iou"] == pytest.approx(1 / 3)  # the wall at 5 m counts
     assert s["all|car"]["recall"] == 0.0
     assert t.frames == 1
+
+
+def test_tally_counts_false_moving_points_by_static_surface():
+    raw = np.array([VEGETATION, TRUNK, TERRAIN, TERRAIN, BUILDING, MOVING_CLASS[CAR], CAR],
+                   dtype=np.uint32)
+    pred = np.array([LABEL_MOVING, LABEL_MOVING, LABEL_MOVING, 0, 0, LABEL_MOVING, LABEL_MOVING],
+                    dtype=np.uint8)
+    t = Tally()
+    for _ in range(2):
+        t.add(raw, pred, np.full((len(raw), 3), 5.0, np.float32), ["all"])
+    s = t.summary()
+    assert s["all"]["fp"] == 8
+    assert [s[f"all|false on {n}"]["fp"] for n in ("vegetation", "terrain", "ground",
+                                                    "structure", "road users")] == [4, 2, 0, 0, 2]
+    assert t.false_line() == ("false moving a frame: 4.0, on vegetation 2.0, on terrain 1.0, "
+                              "on ground 0.0, on structure 0.0, on road users 1.0")
 
 
 def test_gate_fields_can_be_overridden_and_unknown_ones_are_refused():

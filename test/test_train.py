@@ -76,17 +76,18 @@ def test_voxel_majority_vote_ignores_unlabelled_and_ties_go_to_moving():
     assert vt.class_counts().tolist() == [2, 2]
 
 
-def test_a_moving_voxel_weighs_as_its_heaviest_moving_point_and_other_voxels_weigh_one():
-    s, m = MOS_STATIC, MOS_MOVING
-    keys = np.array([1, 1, 1, 4, 4, 4, 6, 6, 8])
-    mos = np.array([m, m, s, m, s, s, m, m, s], dtype=np.uint8)
-    weight = np.array([3.0, 1.0, 9.0, 5.0, 1.0, 1.0, 0.5, 0.5, 7.0])
+def test_a_voxel_weighs_as_its_heaviest_point_of_the_class_it_is_voted():
+    s, m, i = MOS_STATIC, MOS_MOVING, MOS_IGNORE
+    keys = np.array([1, 1, 1, 4, 4, 4, 6, 6, 8, 9])
+    mos = np.array([m, m, s, m, s, s, m, m, s, i], dtype=np.uint8)
+    weight = np.array([3.0, 1.0, 9.0, 5.0, 2.0, 1.0, 0.5, 0.5, 7.0, 4.0])
     vt = voxel_targets(keys, mos, weight)
     # voxel 1 moving (3 over its moving points; the static point's 9 is not counted); voxel 4
-    # static (its moving minority's 5 is not counted); voxel 6 moving at 0.5; voxel 8 static
-    assert vt.target.tolist() == [1, 0, 1, 0]
-    assert vt.weight.tolist() == [3.0, 1.0, 0.5, 1.0]
-    assert voxel_targets(keys, mos).weight.tolist() == [1.0] * 4
+    # static (2 over its static points; its moving minority's 5 is not counted); voxel 6 moving
+    # at 0.5; voxel 8 static at 7; voxel 9 ignored, at 1
+    assert vt.target.tolist() == [1, 0, 1, 0, IGNORE]
+    assert vt.weight.tolist() == [3.0, 2.0, 0.5, 7.0, 1.0]
+    assert voxel_targets(keys, mos).weight.tolist() == [1.0] * 5
 
 
 def test_voxel_weights_scale_the_cross_entropy_and_ones_change_nothing():
@@ -122,6 +123,26 @@ def test_group_weights_reach_the_moving_voxels_of_that_group_only():
     assert set(sample.weight[~moving].tolist()) == {1.0}
     assert (sample.weight[moving & (rep_label == MOVING_CLASS[CAR])] >= 1.0).all()
     assert set(MosDataset([frame], runtime, AugmentConfig(enabled=False))[0].weight) == {1.0}
+
+
+def test_standing_weights_reach_the_static_voxels_of_that_group_only():
+    rng = np.random.default_rng(5)
+    m = 3000
+    points = np.column_stack([rng.uniform(-30, 30, (m, 2)), rng.uniform(-2, 1, m),
+                              rng.random(m)]).astype(np.float32)
+    # road, parked cars, standing and walking persons
+    labels = rng.choice(np.array([40, CAR, PERSON, MOVING_CLASS[PERSON]], np.uint32), m)
+    frame = FrameRef("00", "000000", data=FrameData(points, labels, np.ones((m, 8), np.float32)))
+    runtime = load_train_config_default().runtime_config()
+    sample = MosDataset([frame], runtime, AugmentConfig(enabled=False),
+                        group_weights={"person": 2.0}, standing_weights={"car": 3.0})[0]
+    rep_label = labels[np.flatnonzero(sample.keep)[sample.representative]]
+    static, moving = sample.target == 0, sample.target == 1
+    # a static voxel whose first point is a parked car weighs 3; a standing person's or the
+    # road's 1 or 3 (3 only with a parked car's point in it); moving voxels the persons' 2
+    assert set(sample.weight[static & (rep_label == CAR)].tolist()) == {3.0}
+    assert set(sample.weight[static].tolist()) == {1.0, 3.0}
+    assert set(sample.weight[moving].tolist()) == {2.0}
 
 
 def test_class_weights_are_inverse_sqrt_frequency_with_mean_one():

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Iterable
 from typing import Literal
 
 import numpy as np
@@ -22,12 +23,31 @@ RoadUserGroup = Literal["car", "large", "two-wheeler", "person"]
 ROAD_USER_GROUPS: dict[RoadUserGroup, tuple[int, ...]] = {
     "car": (CAR,), "large": LARGE_VEHICLES, "two-wheeler": (BICYCLIST, MOTORCYCLIST),
     "person": (PERSON,)}
-_GROUP_OF = np.full(1 << 16, -1, np.int8)
-for _k, _ids in enumerate(ROAD_USER_GROUPS.values()):
-    for _id in _ids:
-        _GROUP_OF[[_id, MOVING_CLASS[_id]]] = _k
+# Static surfaces that false moving points are counted on and training can weight.
+StaticSurface = Literal["vegetation", "terrain", "ground", "structure"]
+STATIC_SURFACES: dict[StaticSurface, tuple[int, ...]] = {
+    "vegetation": (VEGETATION, TRUNK), "terrain": (TERRAIN,), "ground": (ROAD, PARKING, SIDEWALK),
+    "structure": (BUILDING, FENCE, OTHER_STRUCTURE, POLE, TRAFFIC_SIGN)}
+
+
+def _table(groups: Iterable[tuple[int, ...]], moving_too: bool) -> np.ndarray:
+    """int8 [2^16]: each raw id's group index (-1: none); ``moving_too``: the moving ids too."""
+    table = np.full(1 << 16, -1, np.int8)
+    for k, ids in enumerate(groups):
+        for i in ids:
+            table[[i, MOVING_CLASS[i]] if moving_too else i] = k
+    return table
+
+
+_GROUP_OF = _table(ROAD_USER_GROUPS.values(), moving_too=True)
+_SURFACE_OF = _table(STATIC_SURFACES.values(), moving_too=False)
 
 
 def road_user_group(raw: np.ndarray) -> np.ndarray:
     """int8 [M]: each raw label's index in ROAD_USER_GROUPS, -1 for none."""
     return _GROUP_OF[np.asarray(raw).astype(np.uint32) & 0xFFFF]
+
+
+def static_surface(raw: np.ndarray) -> np.ndarray:
+    """int8 [M]: each raw label's index in STATIC_SURFACES, -1 for none."""
+    return _SURFACE_OF[np.asarray(raw).astype(np.uint32) & 0xFFFF]

@@ -108,11 +108,15 @@ class LossConfig(_Strict):
     # The cross-entropy weight of a moving voxel by the road-user group of its moving points
     # (the largest weight among them; ``sim.classes.ROAD_USER_GROUPS``), 1 for groups not named.
     group_weights: dict[RoadUserGroup, float] = {}
+    # The same for a static voxel by the group of its static points: road users that stand
+    # (parked, waiting, below ``sim.classes.MOVING_SPEED``).
+    standing_weights: dict[RoadUserGroup, float] = {}
 
     @model_validator(mode="after")
     def _check(self) -> LossConfig:
-        if any(w <= 0 for w in self.group_weights.values()):
-            raise ValueError("loss.group_weights must be > 0")
+        for name in ("group_weights", "standing_weights"):
+            if any(w <= 0 for w in getattr(self, name).values()):
+                raise ValueError(f"loss.{name} must be > 0")
         return self
 
 

@@ -261,19 +261,21 @@ class Batch:
 
 class MosDataset(torch.utils.data.Dataset):
     """Scans of several sequences; augmentation is drawn from (seed, epoch, item);
-    ``group_weights``: the loss weight of moving voxels by road-user group (``LossConfig``)."""
+    ``group_weights`` / ``standing_weights``: the loss weight of moving / static voxels by the
+    road-user group of their points (``LossConfig``)."""
 
     def __init__(self, frames: list[FrameRef], runtime: MotionBEVConfig,
                  augment: AugmentConfig | None = None, seed: int = 0,
-                 group_weights: Mapping[RoadUserGroup, float] | None = None) -> None:
+                 group_weights: Mapping[RoadUserGroup, float] | None = None,
+                 standing_weights: Mapping[RoadUserGroup, float] | None = None) -> None:
         self.frames = frames
         self.grid = PolarGrid(runtime.grid)
         self.augment = augment
         self.seed = seed
         self.epoch = 0
-        # indexed by road_user_group + 1 (0: no group)
-        self._group_weight = None if not group_weights else np.array(
-            [1.0, *(group_weights.get(g, 1.0) for g in ROAD_USER_GROUPS)], np.float32)
+        # indexed by road_user_group + 1 (0: no group); for moving points and static points
+        self._weights = {MOS_MOVING: _group_table(group_weights),
+                         MOS_STATIC: _group_table(standing_weights)}
 
     def set_epoch(self, epoch: int) -> None:
         self.epoch = epoch
@@ -299,12 +301,30 @@ class MosDataset(torch.utils.data.Dataset):
         if blank is not None:
             motion = np.where(blank[:, None], np.float32(0), motion)
             mos = np.where(blank[keep] & (mos == MOS_MOVING), MOS_STATIC, mos).astype(mos.dtype)
-        point_weight = None if self._group_weight is None else \
-            self._group_weight[road_user_group(data.labels[keep]) + 1]
-        targets = voxel_targets(proj.voxel_key[keep], mos, point_weight)
+        targets = voxel_targets(proj.voxel_key[keep], mos, self._point_weight(data.labels[keep],
+                                                                              mos))
         return Sample(proj.features[keep], motion[keep], proj.index[keep],
                       targets.representative, targets.target, targets.weight, keep, data.labels,
                       xyz)
+
+
+    def _point_weight(self, raw: np.ndarray, mos: np.ndarray) -> np.ndarray | None:
+        """Each point's loss weight by its road-user group, from the table of its class."""
+        if all(table is None for table in self._weights.values()):
+            return None
+        group = road_user_group(raw) + 1
+        weight = np.ones(len(raw), np.float32)
+        for cls, table in self._weights.items():
+            if table is not None:
+                weight = np.where(mos == cls, table[group], weight)
+        return weight
+
+
+def _group_table(weights: Mapping[RoadUserGroup, float] | None) -> np.ndarray | None:
+    """float32 [1 + groups]: 1 (no group), then each group's weight (1 if not named)."""
+    if not weights:
+        return None
+    return np.array([1.0, *(weights.get(g, 1.0) for g in ROAD_USER_GROUPS)], np.float32)
 
 
 def collate(samples: list[Sample]) -> Batch:

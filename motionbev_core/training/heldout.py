@@ -7,7 +7,9 @@ not moving) are split by range band, by road-user group (cars and vans, large ve
 and truck, two-wheelers, people), by sensor and by scenario family. A group's score is its
 recall (moving points of the group found), and its IoU counts the false positives on static
 points of the same range band, since a false positive belongs to no group. ``large < 10 m`` is
-that IoU for large vehicles within 10 m. Also: false moving points per frame.
+that IoU for large vehicles within 10 m. Also: false moving points per frame, in all and on each
+static surface (vegetation, terrain, ground, structure: ``false on NAME``) and on road users that
+stand (parked, waiting: ``false on road users``).
 
 Run: ``python -m motionbev_core.training.heldout DATA_SPLIT_DIR --model delayed=PATH ...
 [--out results.json]``.
@@ -30,7 +32,12 @@ from motionbev_core.errors import DatasetError
 from motionbev_core.io.semantickitti import MOS_MOVING, MOS_STATIC, KittiSequence, mos_classes
 from motionbev_core.scan import LABEL_MOVING, LABEL_UNKNOWN
 from motionbev_core.segmenter import NetworkPredictor, Segmenter
-from motionbev_core.sim.classes import ROAD_USER_GROUPS, road_user_group
+from motionbev_core.sim.classes import (
+    ROAD_USER_GROUPS,
+    STATIC_SURFACES,
+    road_user_group,
+    static_surface,
+)
 from motionbev_core.training.simdata import MANIFEST
 
 BANDS = ((0.0, 10.0), (10.0, 20.0), (20.0, 30.0), (30.0, 50.0), (50.0, np.inf))
@@ -65,8 +72,9 @@ class Tally:
         pm = pred == LABEL_MOVING
         r = np.linalg.norm(xyz, axis=1)
         band = np.digitize(r, [b[1] for b in BANDS[:-1]])
-        group = road_user_group(raw)
+        group, surface = road_user_group(raw), static_surface(raw)
         tp, fp, fn = gt_m & pm, gt_s & pm, gt_m & ~pm
+        none = np.zeros_like(fp)
         self.frames += 1
         for tag in tags:
             self._put(tag, tp, fp, fn)
@@ -75,9 +83,12 @@ class Tally:
                           fn & (band == b))
             for g, name in enumerate(ROAD_USER_GROUPS):
                 sel = group == g
-                self._put(f"{tag}|{name}", tp & sel, np.zeros_like(fp), fn & sel)
+                self._put(f"{tag}|{name}", tp & sel, none, fn & sel)
                 near = sel & (band == 0)
                 self._put(f"{tag}|{name} < 10 m", tp & near, fp & (band == 0), fn & near)
+            for s, surface_name in enumerate(STATIC_SURFACES):
+                self._put(f"{tag}|false on {surface_name}", none, fp & (surface == s), none)
+            self._put(f"{tag}|false on road users", none, fp & (group >= 0), none)
 
     def _put(self, key: str, tp, fp, fn) -> None:
         self.counts[key] += (int(tp.sum()), int(fp.sum()), int(fn.sum()))
@@ -85,6 +96,15 @@ class Tally:
     def iou(self, key: str) -> float | None:
         tp, fp, fn = self.counts[key]
         return None if tp + fp + fn == 0 else float(tp / (tp + fp + fn))
+
+    def false_line(self) -> str:
+        """False moving points a frame, in all, on each static surface and on standing road
+        users, on one line."""
+        n = max(self.frames, 1)
+        parts = [f"false moving a frame: {self.counts['all'][1] / n:.1f}"]
+        parts += [f"on {name} {self.counts[f'all|false on {name}'][1] / n:.1f}"
+                  for name in [*STATIC_SURFACES, "road users"]]
+        return ", ".join(parts)
 
     def line(self, keys: list[str]) -> str:
         """IoU % of each key on one line (the ``all|`` prefix dropped)."""
@@ -169,6 +189,7 @@ def main(argv: list[str] | None = None) -> None:
     keys = [*SUMMARY_KEYS, "all|large", "all|car"]
     for k, t in sorted(tallies.items()):
         print(k, t.line(keys))
+        print(k, t.false_line())
 
 
 if __name__ == "__main__":

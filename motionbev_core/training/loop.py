@@ -268,7 +268,7 @@ class _Run:
                 bar: Progress, average: WeightAverage | None) -> None:
         cfg, ctx = self.cfg, self.ctx
         dataset = MosDataset(train_frames, self.runtime, cfg.augment, cfg.seed,
-                             cfg.loss.group_weights)
+                             cfg.loss.group_weights, cfg.loss.standing_weights)
         sampler: DistributedSampler = DistributedSampler(
             dataset, num_replicas=ctx.world_size, rank=ctx.rank, shuffle=True, seed=cfg.seed,
             drop_last=False)

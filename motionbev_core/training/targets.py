@@ -4,7 +4,8 @@ Raw SemanticKITTI labels map to MOS classes (``mos_classes``): 0 ignore (raw 0 /
 2 moving. A voxel's target is the majority of its static and moving points; ignored points do
 not vote. **Ties go to moving** (a voxel with as much moving as static evidence lies on a moving
 object). A voxel with only ignored points gets ``IGNORE``. A point's target is its voxel's.
-A moving voxel's loss weight is the largest of its moving points' weights (1 by default).
+A voxel's loss weight is the largest weight among its points of the class it is voted (1 by
+default): a moving voxel's among its moving points, a static voxel's among its static points.
 """
 
 from __future__ import annotations
@@ -29,7 +30,7 @@ class VoxelTargets:
     representative: np.ndarray  # int64 [V]: index of the voxel's first point
     target: np.ndarray          # int64 [V]: STATIC, MOVING or IGNORE
     inverse: np.ndarray         # int64 [M]: voxel of each point
-    weight: np.ndarray          # float32 [V]: the loss weight (1 but on weighted moving voxels)
+    weight: np.ndarray          # float32 [V]: the loss weight (1 but on weighted voxels)
 
     @property
     def point_target(self) -> np.ndarray:
@@ -57,9 +58,10 @@ def voxel_targets(voxel_key: np.ndarray, mos: np.ndarray,
     target[moving + static == 0] = IGNORE
     weight = np.ones(n, np.float32)
     if point_weight is not None:
-        largest = np.zeros(n, np.float32)
-        np.maximum.at(largest, inverse[is_moving], point_weight[is_moving].astype(np.float32))
-        weight = np.where(target == MOVING, largest, weight)
+        voted = np.where(target[inverse] == MOVING, is_moving, mos == MOS_STATIC)
+        weight = np.zeros(n, np.float32)
+        np.maximum.at(weight, inverse[voted], point_weight[voted].astype(np.float32))
+        weight[target == IGNORE] = 1.0
     return VoxelTargets(first.astype(np.int64), target.astype(np.int64), inverse, weight)
 
 
