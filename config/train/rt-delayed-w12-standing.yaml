@@ -8,6 +8,10 @@
 # Rule, written before the run: replace the shipped file if the mean of test, test-glass,
 # test2-glass and val-glass + val2-glass (pooled) is >= its 75.30 + 0.5, none is below its figure
 # - 0.5, and large vehicles < 10 m on test stay >= 70 % (shipped 77.0).
+# Run in session 22 for 7 epochs (about 15 min): training validation (val + val2, ungated)
+# 64.2-69.1 % against the shipped file's 71.73 % (session 18's figure), below it in every epoch
+# (session 18's delayed run, above it at 72.00 %, still lost 7.6 points on test); stopped to give
+# its core to rt-no-delay-w12-standing.yaml. Not shipped.
 #   mkdir -p out/train2/shipped-s19 && cp motionbev_core/weights/motionbev-rt-delayed.pt out/train2/shipped-s19/
 #   motionbev train config/train/rt-delayed-w12-standing.yaml   (add --resume to continue)
 # Relative paths are relative to this file.
