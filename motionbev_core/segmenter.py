@@ -44,6 +44,10 @@ WEIGHTS_DIR = Path(__file__).resolve().parent / "weights"
 BUNDLED_MODELS = {"delayed": "motionbev-rt-delayed.pt", "no_delay": "motionbev-rt-no-delay.pt",
                   "causal": "motionbev-rt-causal.pt"}
 
+# the synthetic stream of Segmenter.warmup: points a beam (a 10 Hz spinning sensor's columns),
+# beams where the preset does not say, and its stamp spacing
+WARMUP_COLUMNS, WARMUP_BEAMS, WARMUP_PERIOD_NS = 2048, 64, 100_000_000
+
 
 def bundled_model_path(mode: str) -> Path:
     """The bundled default model for a motion mode; ModelConfigError when it is not installed."""
@@ -313,23 +317,33 @@ class Segmenter:
         return None
 
     def warmup(self, runs: int = 2) -> None:
-        """Label a dummy scan so the first real scans are not slow (TorchScript optimises on
-        its first calls) and compile the motion window's and the gate's loops. Leaves the
-        window untouched."""
+        """Label a synthetic stream so that the first real scans are not slow, and leave the
+        window and the counters as they were (the window starts afresh). It compiles the
+        motion window's and the gate's loops, lets TorchScript optimise on its first calls,
+        and fills a whole motion window of scans of a real scan's size (``WARMUP_COLUMNS``
+        points a beam), so the buffers a full window holds are allocated and their pages
+        faulted in before the first real scan (while the window first fills, the projection
+        took 6-16 ms a scan instead of 2-3 otherwise: :mod:`motionbev_core.allocator` keeps
+        the freed memory for reuse)."""
         warm_up_motion()
         warm_up_gate()
+        counters = self._counters()
         rng = np.random.default_rng(0)
-        n = 2048
-        rho = rng.uniform(self.cfg.grid.rho_min, self.cfg.grid.rho_max, n)
-        phi = rng.uniform(self.cfg.grid.phi_min, self.cfg.grid.phi_max, n)
-        xyz = np.stack([rho * np.cos(phi), rho * np.sin(phi), rng.uniform(-1.5, 1.0, n)], 1)
-        scan = Scan(xyz=xyz.astype(np.float32), stamp_ns=0)
-        channels = np.zeros((n, self.cfg.motion.channels), dtype=np.float32)
-        sel, proj = self.grid.project_in_grid(scan.xyz)
-        for _ in range(runs):
-            pending = _Pending(scan, sel, sel, proj)
-            self._encode(pending)
-            self._infer(pending, channels, channels.shape[1], True)
+        n = WARMUP_COLUMNS * (self.cfg.sensor.beams or WARMUP_BEAMS)
+        g = self.cfg.grid
+        for k in range(self.cfg.motion.window + runs):
+            rho = rng.uniform(g.rho_min, g.rho_max, n)
+            phi = rng.uniform(g.phi_min, g.phi_max, n)
+            xyz = np.stack([rho * np.cos(phi), rho * np.sin(phi),
+                            rng.uniform(g.z_min, g.z_max, n)], 1).astype(np.float32)
+            self.push(Scan(xyz=xyz, stamp_ns=k * WARMUP_PERIOD_NS, pose=np.eye(4)))
+        self.prepare_flush()   # the scans still in the window are dropped unlabelled
+        self.gate_rejected, self.resets, self.bad_intensity, self.unscored, \
+            self.dropped_stale = counters
+
+    def _counters(self) -> tuple[int, int, int, int, int]:
+        return (self.gate_rejected, self.resets, self.bad_intensity, self.unscored,
+                self.dropped_stale)
 
     def _encode(self, pending: _Pending) -> None:
         """The staged predictor's motion-free stage of a scan (``timings_ms['encode']``)."""

@@ -37,7 +37,6 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import Image, PointCloud2
 
-from motionbev_core import allocator
 from motionbev_core.config import grid_coverage
 from motionbev_core.errors import MotionBEVError
 from motionbev_core.io.cloud_kernels import warm_up as warm_up_decoder
@@ -436,7 +435,6 @@ def main(args: list[str] | None = None) -> int:
     1 when the worker could not go on (for respawn / systemd to restart the node), 2 with one
     line on stderr when the parameters or the model are unusable."""
     failed = False
-    allocator.tune()
     try:
         try:
             rclpy.init(args=args)

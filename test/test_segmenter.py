@@ -195,3 +195,22 @@ def test_a_full_circle_grid_masks_no_azimuth():
     assert PolarGrid(full).project(behind).in_grid.tolist() == [True, False]
     narrow = full.model_copy(update={"phi_min": -1.0, "phi_max": 1.0, "circular": False})
     assert PolarGrid(narrow).project(behind).in_grid.tolist() == [False, False]
+
+
+@pytest.mark.parametrize("mode", ["delayed", "causal"])
+def test_warmup_leaves_no_trace_in_the_labels_or_the_counters(tiny_model, frames, mode):
+    """The warm-up stream (a whole window of synthetic scans) is dropped: a warmed-up
+    Segmenter labels a stream as a fresh one does and counts nothing of its own."""
+    cfg = MotionBEVConfig().with_overrides(motion={"mode": mode})
+    path = tiny_model(mode, mask_out_of_grid=True)
+    fresh, warm = Segmenter(cfg, path), Segmenter(cfg, path)
+    warm.warmup()
+    assert warm.window_fill == 0 and warm.unlabelled == 0 and warm.window_spacing_s is None
+    assert (warm.resets, warm.gate_rejected, warm.dropped_stale) == (0, 0, 0)
+    expected, _ = _run(fresh, frames)
+    got, _ = _run(warm, frames)
+    assert len(got) == len(expected) == len(frames)
+    for a, b in zip(got, expected, strict=True):
+        np.testing.assert_array_equal(a.label, b.label)
+        np.testing.assert_allclose(a.moving_prob, b.moving_prob, rtol=0, atol=1e-6)
+    assert (warm.resets, warm.gate_rejected) == (fresh.resets, fresh.gate_rejected)
