@@ -32,11 +32,13 @@ import json
 import os
 import subprocess
 import sys
+import tempfile
 import threading
 import time
 from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import IO
 
 import numpy as np
 
@@ -149,7 +151,9 @@ def proc_rss_peak_mb(pid: int) -> float:
     return float("nan")
 
 
-def start_node(domain_id: int, params: dict[str, object]) -> subprocess.Popen:
+def start_node(domain_id: int, params: dict[str, object], log: IO[str]) -> subprocess.Popen:
+    """The node with its stderr to ``log`` (a file: a pipe nobody reads would block the node
+    once its warnings fill the pipe's buffer)."""
     script = Path(sys.executable).parent / "motionbev_node"
     command = [str(script)] if script.is_file() else [sys.executable, "-m", "motionbev_ros.node"]
     args = ["--ros-args"]
@@ -158,7 +162,7 @@ def start_node(domain_id: int, params: dict[str, object]) -> subprocess.Popen:
     env = {**os.environ, **loopback_env(domain_id), "PYTHONUNBUFFERED": "1"}
     env["PYTHONPATH"] = os.pathsep.join(p for p in (str(REPO), env.get("PYTHONPATH")) if p)
     return subprocess.Popen(command + args, env=env, cwd=REPO, stdout=subprocess.DEVNULL,
-                            stderr=subprocess.PIPE, text=True, start_new_session=True)
+                            stderr=log, text=True, start_new_session=True)
 
 
 class Bench:
@@ -203,12 +207,13 @@ class Bench:
                         if key.endswith("_ms") and not key.startswith("latency"):
                             self.stage_ms.setdefault(key[:-3], []).append(float(value))
 
-    def wait_connected(self, node: subprocess.Popen, timeout: float = 60.0) -> None:
+    def wait_connected(self, node: subprocess.Popen, log: IO[str],
+                       timeout: float = 60.0) -> None:
         deadline = time.monotonic() + timeout
         while time.monotonic() < deadline:
             if node.poll() is not None:
-                raise SystemExit(f"the node exited with {node.returncode}: "
-                                 f"{node.stderr.read() if node.stderr else ''}")
+                log.seek(0)
+                raise SystemExit(f"the node exited with {node.returncode}: {log.read()}")
             if (self.cloud_pub.get_subscription_count() and self.odom_pub.get_subscription_count()
                     and all(sub.get_publisher_count()
                             for sub in [self.labeled_sub, *self.other_subs])):
@@ -244,11 +249,12 @@ def run_mode(mode: str, frames: list[Frame], msgs: list[PointCloud2], args: argp
     domain = free_domain_id()
     bench = Bench(domain, args.all_outputs)
     models = dict(item.split("=", 1) for item in args.model)
+    log = tempfile.TemporaryFile("w+")
     node = start_node(domain, {"mode": mode, **params,
-                               **({"model_path": models[mode]} if mode in models else {})})
+                               **({"model_path": models[mode]} if mode in models else {})}, log)
     result = ModeResult(mode)
     try:
-        bench.wait_connected(node)
+        bench.wait_connected(node, log)
         time.sleep(args.settle)
         count = int(round(args.duration * args.rate))
         order = ping_pong(len(frames), count)
@@ -295,6 +301,7 @@ def run_mode(mode: str, frames: list[Frame], msgs: list[PointCloud2], args: argp
             node.kill()
             node.wait()
         bench.close()
+        log.close()
     return result
 
 
