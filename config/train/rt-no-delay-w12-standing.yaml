@@ -8,6 +8,11 @@
 # Rule, written before the run: replace the shipped file if the mean of test, test-glass,
 # test2-glass and val-glass + val2-glass (pooled) is >= its 71.66 + 0.5 and none is below its
 # figure - 1.0.
+# Session 22 started it; a restart of the machine cut it off in its first minutes. Session 23 ran
+# it again (all splits made again): 42 epochs in 2,421 s, best validation 63.21 % (epoch 29)
+# against the shipped file's 64.45 %; held out 71.06 / 69.68 / 75.55 / 62.19 %, mean 69.62
+# against 71.66 (rule: >= 72.16): not shipped. A third fewer false moving points on the test
+# splits, recall on test 78.8 -> 74.5 % (model card, "Sessions 22-23").
 #   mkdir -p out/train2/shipped-s19 && cp motionbev_core/weights/motionbev-rt-no-delay.pt out/train2/shipped-s19/
 #   motionbev train config/train/rt-no-delay-w12-standing.yaml   (add --resume to continue)
 # Relative paths are relative to this file.
