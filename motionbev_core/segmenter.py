@@ -321,10 +321,10 @@ class Segmenter:
         window and the counters as they were (the window starts afresh). It compiles the
         motion window's and the gate's loops, lets TorchScript optimise on its first calls,
         and fills a whole motion window of scans of a real scan's size (``WARMUP_COLUMNS``
-        points a beam), so the buffers a full window holds are allocated and their pages
-        faulted in before the first real scan (while the window first fills, the projection
-        took 6-16 ms a scan instead of 2-3 otherwise: :mod:`motionbev_core.allocator` keeps
-        the freed memory for reuse)."""
+        points a beam), then ``runs`` scans more, so the buffers a full window holds are
+        allocated and their pages faulted in before the first real scan (while the window
+        first fills, the projection took 6-16 ms a scan instead of 2-3 otherwise:
+        :mod:`motionbev_core.allocator` keeps the freed memory for reuse)."""
         warm_up_motion()
         warm_up_gate()
         counters = self._counters()

@@ -9,8 +9,8 @@
 # test2-glass and val-glass + val2-glass (pooled) is >= its 74.07 + 0.5, none is below its figure
 # - 1.0, and person recall on test stays >= 53.0 % (shipped 58.0).
 # Run in session 22 for 8 epochs (beside the delayed and no-delay runs): training
-# validation (val + val2, ungated) 72.4-74.3 % against the init file's 74.32 % (session 19), at
-# or below it in every epoch; cut off by a restart of the machine, which also lost out/ (the run
+# validation (val + val2, ungated) 72.4-74.3 % in the epochs on record (1-4, 7, 8; 5 and 6 were
+# not noted) against the init file's 74.32 % (session 19), below it in each; cut off by a restart of the machine, which also lost out/ (the run
 # and its export), so the rule was never applied. Not shipped; not run again.
 #   mkdir -p out/train2/shipped-s19 && cp motionbev_core/weights/motionbev-rt-causal.pt out/train2/shipped-s19/
 #   motionbev train config/train/rt-causal-w12-standing.yaml   (add --resume to continue)

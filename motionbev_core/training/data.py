@@ -307,7 +307,6 @@ class MosDataset(torch.utils.data.Dataset):
                       targets.representative, targets.target, targets.weight, keep, data.labels,
                       xyz)
 
-
     def _point_weight(self, raw: np.ndarray, mos: np.ndarray) -> np.ndarray | None:
         """Each point's loss weight by its road-user group, from the table of its class."""
         if all(table is None for table in self._weights.values()):
