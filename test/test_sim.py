@@ -10,6 +10,7 @@ import pytest
 import motionbev_core.sim.raycast as sim_raycast
 from motionbev_core.errors import ConfigError
 from motionbev_core.io.semantickitti import KittiSequence, lidar_poses, read_poses_file
+from motionbev_core.sim.builder import WorldOptions
 from motionbev_core.sim.classes import (
     BUILDING,
     BUS,
@@ -20,8 +21,9 @@ from motionbev_core.sim.classes import (
     POLE,
     ROAD,
     TRUNK,
+    VEGETATION,
 )
-from motionbev_core.sim.raycast import BOX, CYLINDER
+from motionbev_core.sim.raycast import BOX, CYLINDER, ELLIPSOID
 from motionbev_core.sim.scene import Scenario, build_scenario
 from motionbev_core.sim.sensors import SENSORS, SWEEP_PERIOD_S, get_sensor, perturbed
 from motionbev_core.sim.sequence import (
@@ -453,7 +455,8 @@ def test_solid_windows_stop_every_ray_and_keep_the_random_stream(kind):
 
 
 def test_solid_scene_differs_from_the_glazed_one_only_in_its_windows():
-    solid, glazed = (build_scenario(2.0, 21, "stop_and_go", glazed=g) for g in (False, True))
+    solid, glazed = (build_scenario(2.0, 21, "stop_and_go", WorldOptions(glazed=g))
+                     for g in (False, True))
     assert len(solid.agents) == len(glazed.agents) > 0
     for a, b in zip(solid.agents, glazed.agents, strict=True):
         assert a.semantic == b.semantic and a.motion.state(np.array([1.0]))[0].tolist() \
@@ -569,3 +572,30 @@ def test_kiss_icp_poses_are_written_with_the_true_ones_beside(tmp_path):
     assert np.linalg.norm(truth[-1, :3, 3]) > 1.0
     err = np.linalg.norm(est[:, :3, 3] - truth[:, :3, 3], axis=1)
     assert 0 < err.max() < 0.5
+
+
+def test_thickets_add_only_vegetation_from_the_ground_up_to_the_scene_without_them():
+    bare, full = (build_scenario(2.0, 31, "cruise", WorldOptions(thickets=t))
+                  for t in (False, True))
+
+    def shapes(scn: Scenario) -> list[tuple]:
+        st = scn.static
+        return [(int(k), tuple(sz), tuple(c), float(y), int(scn.semantic[o]), float(p), float(w))
+                for k, sz, c, y, o, p, w in zip(st.kind, st.size, st.center, st.yaw, st.owner,
+                                                st.porosity, scn.sway, strict=True)]
+
+    extra, rest = [], iter(shapes(bare))
+    want = next(rest, None)
+    for shape in shapes(full):       # the bare scene's shapes, in order, within the full one's
+        if shape == want:
+            want = next(rest, None)
+        else:
+            extra.append(shape)
+    assert want is None and len(extra) >= 20
+    assert {(k, sem) for k, _, _, _, sem, _, _ in extra} == {(ELLIPSOID, VEGETATION)}
+    assert min(p for *_, p, _ in extra) > 0 and min(w for *_, w in extra) > 0  # porous, swaying
+    ground = full.grid.height(np.array([c[:2] for _, _, c, *_ in extra]))
+    bottom = np.array([c[2] - sz[2] for _, sz, c, *_ in extra])
+    assert np.abs(bottom - ground).max() < 0.2                 # from the ground up
+    assert max(2 * sz[2] for _, sz, *_ in extra) > 1.5         # as tall as a vehicle
+    assert [a.semantic for a in bare.agents] == [a.semantic for a in full.agents]

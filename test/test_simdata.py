@@ -1,5 +1,5 @@
 """The bundled models' simulation plan: training never sees the held-out families, sensors or
-scenes, and the glazed copies plan the scenes of the splits they copy."""
+scenes, and the glazed and thicket copies plan the scenes of the splits they copy."""
 
 from __future__ import annotations
 
@@ -39,10 +39,18 @@ def test_glazed_copies_plan_the_scenes_they_copy(plans):
         == {True}
 
 
-def test_glazed_must_be_a_boolean():
+def test_splits_made_before_thickets_plan_none(plans):
+    made_with = {name for name, p in plans.items() if {e["thickets"] for e in p} == {True}}
+    assert made_with == {"train7", "test-thicket"}
+    assert [{**e, "glazed": True, "thickets": True} for e in plans["test"]] \
+        == plans["test-thicket"]
+
+
+@pytest.mark.parametrize("key", ["glazed", "thickets"])
+def test_switches_must_be_booleans(key):
     spec = {"seed": 1, "sequences": 2, "frames": 3, "families": {"cruise": 1.0},
-            "sensors": {"hdl64": 1.0}, "glazed": "no"}
-    with pytest.raises(ConfigError, match="glazed must be true or false"):
+            "sensors": {"hdl64": 1.0}, key: "no"}
+    with pytest.raises(ConfigError, match=f"{key} must be true or false"):
         plan_split(spec)
 
 

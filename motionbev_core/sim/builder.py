@@ -38,12 +38,24 @@ class Track:
     half: np.ndarray  # [2], with margin
 
 
+@dataclass(frozen=True)
+class WorldOptions:
+    """Generator features that came after scenes were first made, each with a switch so that a
+    seed made without it gives the same scene again. ``glazed``: vehicle windows let rays
+    through (session 14). ``thickets``: vehicle-sized masses of shrubs from the ground up
+    (session 24), drawn from their own random stream (``Builder.thicket_rng``)."""
+
+    glazed: bool = True
+    thickets: bool = True
+
+
 @dataclass
 class Builder:
     """Accumulates shapes, owner tables and agents; rejects things that would collide.
 
     Each static shape has a porosity (mean free path of a ray inside it, m; 0 = solid) and a
-    sway amplitude (m, vegetation in the wind). ``glazed``: vehicle windows let rays through.
+    sway amplitude (m, vegetation in the wind). ``thicket_rng``: the random stream of the
+    thickets, None without them (``WorldOptions``).
     """
 
     rng: np.random.Generator
@@ -57,6 +69,7 @@ class Builder:
     tracks: list[Track] = field(default_factory=list)
     next_instance: int = 1
     glazed: bool = True
+    thicket_rng: np.random.Generator | None = None
 
     def owner(self, semantic: int, reflectivity: float, instance: int = 0, agent: int = -1) -> int:
         self.materials.append((semantic, instance, reflectivity, agent))

@@ -15,7 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from motionbev_core.errors import ConfigError
-from motionbev_core.sim.builder import Builder, Track
+from motionbev_core.sim.builder import Builder, Track, WorldOptions
 from motionbev_core.sim.kinematics import Motion, Path, SpeedProfile, steady, stop_go
 from motionbev_core.sim.raycast import Shapes
 from motionbev_core.sim.scenery import STYLES, Style, scenery
@@ -301,14 +301,15 @@ def _suspension(rng: np.random.Generator) -> Suspension:
 
 
 def build_scenario(duration_s: float, seed: int, scenario: str | None = None,
-                   glazed: bool = True) -> Scenario:
+                   world: WorldOptions = WorldOptions()) -> Scenario:
     """Generate a scenario lasting ``duration_s`` from ``seed``.
 
     ``scenario`` forces the ego's behaviour: ``cruise`` (0-17 m/s, changing speed),
     ``stop_and_go`` (brakes to a stop at the stop line for >= 2 s, then goes; may turn),
     ``turn`` (turns left or right at the intersection), ``standstill`` (waits at the stop
     line throughout), ``highway`` (18-30 m/s on a multi-lane road, no intersection); None
-    draws one from the seed. ``glazed=False``: solid vehicle windows (the same scene otherwise).
+    draws one from the seed. ``world``: the generator's later features (``WorldOptions``);
+    one switched off gives the scene the seed gave before it (the same scene otherwise).
     """
     if scenario is not None and scenario not in SCENARIOS:
         raise ConfigError(f"unknown scenario {scenario!r}; known: {', '.join(SCENARIOS)}")
@@ -343,7 +344,8 @@ def build_scenario(duration_s: float, seed: int, scenario: str | None = None,
         cross_slope=float(rng.uniform(0.01, 0.025)),
         relief=_relief(style, rng),
     )
-    b = Builder(rng, grid, times, Track(xy, yaw, np.array(EGO_HALF) + 0.25), glazed=glazed)
+    b = Builder(rng, grid, times, Track(xy, yaw, np.array(EGO_HALF) + 0.25), glazed=world.glazed,
+                thicket_rng=np.random.default_rng([seed, 24]) if world.thickets else None)
     gaps = [g for g in (plan.lead_gap, -(plan.follow_gap or 0.0)) if g]
     if plan.lead_gap and rng.random() < 0.3:
         gaps.append(plan.lead_gap + rng.uniform(10.0, 25.0))

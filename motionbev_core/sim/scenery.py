@@ -2,7 +2,8 @@
 bushes, poles, signs, traffic lights, guard rails and parked vehicles of every size.
 
 How much of each a scene gets is its ``Style``. Foliage is porous (rays stop at a random depth
-inside a crown or pass through it) and sways in the wind.
+inside a crown or pass through it) and sways in the wind. Thickets (``WorldOptions.thickets``)
+are shrub masses of a vehicle's size from the ground up, as real roadsides have.
 """
 
 from __future__ import annotations
@@ -75,6 +76,38 @@ def _bush(b: Builder, style: Style, x: float, y: float) -> None:
     b.add(ELLIPSOID, (r * rng.uniform(0.7, 1.3), r, h), (x, y, b.ground_z(x, y) + 0.3 * h),
           rng.uniform(-np.pi, np.pi), VEGETATION, rng.uniform(0.3, 0.55),
           porosity=rng.uniform(0.15, 0.6), sway=0.3 * style.wind * rng.random())
+
+
+def _thicket(b: Builder, style: Style, road: Road, side: int, along: float, lateral: float,
+             length: float, depth: float) -> None:
+    """Overlapping porous, swaying ellipsoids from the ground up, 1.2-3.5 m tall, ``length``
+    along ``road`` and ``depth`` across it, centred ``along`` / ``lateral`` (unsigned)."""
+    rng = b.thicket_rng
+    assert rng is not None
+    height, refl = rng.uniform(1.2, 3.5), rng.uniform(0.3, 0.55)
+    porosity, sway = rng.uniform(0.2, 0.8), style.wind * rng.uniform(0.2, 1.0)
+    n = int(np.clip(np.ceil(length / 1.5), 2, 7))
+    for k in range(n):
+        t = ((k + 0.5) / n - 0.5) * length + rng.uniform(-0.3, 0.3)
+        x, y = road.point(along + t, side * (lateral + rng.uniform(-0.25, 0.25) * depth))
+        h = height * rng.uniform(0.6, 1.0)
+        b.add(ELLIPSOID, (length / n * rng.uniform(0.7, 1.1), depth / 2 * rng.uniform(0.7, 1.2),
+                          h / 2), (x, y, b.ground_z(x, y) + h / 2 - 0.15),
+              road.heading(+1) + rng.uniform(-0.3, 0.3), VEGETATION, refl, porosity=porosity,
+              sway=sway)
+
+
+def _thickets(b: Builder, style: Style, road: Road, side: int, a: float, width: float,
+              near: float, far: float) -> None:
+    """Thickets 2-10 m long over the open ground of a frontage slot, when the scene has them."""
+    rng = b.thicket_rng
+    if rng is None:
+        return
+    for _ in range(int(rng.poisson(0.8 * style.greenery * width / 10.0))):
+        depth = min(rng.uniform(1.0, 4.0), far - near)
+        _thicket(b, style, road, side, a + rng.uniform(0, width),
+                 rng.uniform(near + depth / 2, max(far - depth / 2, near + depth / 2)),
+                 rng.uniform(2.0, 10.0), depth)
 
 
 def road_box(b: Builder, road: Road, along: float, lateral: float, length: float, depth: float,
@@ -155,6 +188,7 @@ def _greenery(b: Builder, style: Style, road: Road, side: int, a: float, width: 
     for _ in range(int(count)):
         x, y = road.point(a + rng.uniform(0, width), side * rng.uniform(near, far))
         (_tree if rng.random() < 0.4 else _bush)(b, style, x, y)
+    _thickets(b, style, road, side, a, width, near, far)
 
 
 def _gap_filler(b: Builder, style: Style, road: Road, side: int, a: float, gap: float,
@@ -174,6 +208,9 @@ def _gap_filler(b: Builder, style: Style, road: Road, side: int, a: float, gap: 
                  porosity=rng.uniform(0.15, 0.5))
     elif rng.random() < 0.6:
         _tree(b, style, *road.point(a + gap / 2, side * (line + rng.uniform(2.0, 5.0))))
+    if b.thicket_rng is not None and b.thicket_rng.random() < 0.5:
+        depth = b.thicket_rng.uniform(1.0, 3.0)
+        _thicket(b, style, road, side, a + gap / 2, line + 0.3 + depth / 2, gap, depth)
 
 
 def _sign(b: Builder, x: float, y: float, yaw: float) -> None:

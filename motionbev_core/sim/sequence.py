@@ -38,6 +38,7 @@ import numpy as np
 
 from motionbev_core.errors import ConfigError
 from motionbev_core.io.semantickitti import camera_poses, write_sequence
+from motionbev_core.sim.builder import WorldOptions
 from motionbev_core.sim.classes import MOVING_CLASS, MOVING_SPEED, TERRAIN
 from motionbev_core.sim.raycast import Hits, Rays, Shapes, cast, wrap_angle
 from motionbev_core.sim.scene import Scenario, build_scenario
@@ -216,20 +217,20 @@ def _mix_edges(hits: Hits, p: float, rng: np.random.Generator) -> None:
 
 def simulate_sequence(frames: int, sensor: str = "hdl64", seed: int = 0,
                       scenario: str | None = None, perturb: bool = True,
-                      glazed: bool = True) -> Iterator[SimFrame]:
+                      world: WorldOptions = WorldOptions()) -> Iterator[SimFrame]:
     """Yield ``frames`` simulated sweeps of one scenario (same seed -> identical output).
 
     The scene and agents depend on ``seed``, ``scenario`` and the duration
     (``frames`` * 0.1 s), not on the sensor, so every sensor sees the same world.
     ``perturb`` draws the sensor unit (mounting, calibration errors) from ``seed``; without
-    it the ideal preset is used. ``glazed=False``: solid vehicle windows (``build_scenario``).
+    it the ideal preset is used. ``world``: the generator's switches (``build_scenario``).
     """
     if frames < 1:
         raise ConfigError(f"frames must be >= 1, got {frames}")
     model = get_sensor(sensor)
     if perturb:
         model = perturbed(model, np.random.default_rng([seed, 2]))
-    scn = build_scenario(frames * SWEEP_PERIOD_S, seed, scenario, glazed)
+    scn = build_scenario(frames * SWEEP_PERIOD_S, seed, scenario, world)
     world_from_first = None
     for k in range(frames):
         frame = render_sweep(scn, model, k, frame_rng(seed, k))
@@ -253,15 +254,15 @@ def write_simulated_sequence(out_dir: Path | str, seq_name: str, frames: int,
                              sensor: str = "hdl64", seed: int = 0, scenario: str | None = None,
                              progress: Callable[[int], None] | None = None,
                              pose_source: str = "gt", perturb: bool = True,
-                             glazed: bool = True) -> Path:
+                             world: WorldOptions = WorldOptions()) -> Path:
     """Write a simulated sequence to ``out_dir/seq_name`` in the SemanticKITTI layout
     (velodyne/, labels/, poses.txt in the camera frame, calib.txt with KITTI's seq-00
     ``Tr``, times.txt; with ``pose_source="kiss-icp"`` also poses_gt.txt). ``progress`` is
-    called with 1 after each frame simulated; ``glazed``: see ``simulate_sequence``."""
+    called with 1 after each frame simulated; ``world``: see ``simulate_sequence``."""
     if pose_source not in POSE_SOURCES:
         raise ConfigError(f"unknown pose source {pose_source!r}; known: {', '.join(POSE_SOURCES)}")
     sim = []
-    for frame in simulate_sequence(frames, sensor, seed, scenario, perturb, glazed):
+    for frame in simulate_sequence(frames, sensor, seed, scenario, perturb, world):
         sim.append(frame)
         if progress is not None:
             progress(1)

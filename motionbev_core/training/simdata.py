@@ -2,8 +2,9 @@
 
 Each split has ``sequences`` sequences; sequence i uses seed ``sequence_seed(seed, i)``; scenario
 families and sensors are allotted in proportion to the split's weights over all of them, and the
-first ``made`` (default: all) are written; ``glazed: false`` makes vehicle windows solid, as the
-simulator made them before it glazed them (default true). Sequences are written
+first ``made`` (default: all) are written; ``glazed: false`` makes vehicle windows solid and
+``thickets: false`` leaves out the shrub thickets, as the simulator made scenes before it had
+them (``sim.builder.WorldOptions``; both default true). Sequences are written
 into ``<out>/<split>/sequences/NN`` via a temporary folder, so an interrupted run leaves no
 half-written sequence and a rerun skips finished ones. ``<out>/<split>/manifest.json`` lists
 every sequence's family, sensor, seed and style.
@@ -24,6 +25,7 @@ import numpy as np
 
 from motionbev_core.config import read_yaml_mapping
 from motionbev_core.errors import ConfigError
+from motionbev_core.sim.builder import WorldOptions
 from motionbev_core.sim.scene import SCENARIOS, build_scenario
 from motionbev_core.sim.sensors import SENSORS, SWEEP_PERIOD_S
 from motionbev_core.sim.sequence import POSE_SOURCES, sequence_seed, write_simulated_sequence
@@ -53,11 +55,13 @@ def plan_split(spec: dict[str, Any]) -> list[dict[str, Any]]:
     families = _allot(spec["families"], n, np.random.default_rng([seed, 7]))
     sensors = _allot(spec["sensors"], n, np.random.default_rng([seed, 8]))
     made = int(spec.get("made", n))   # only the first ``made`` of them are written
-    glazed = spec.get("glazed", True)
-    if not isinstance(glazed, bool):
-        raise ConfigError(f"glazed must be true or false, got {glazed!r}")
+    switches = {}
+    for key in ("glazed", "thickets"):
+        switches[key] = spec.get(key, True)
+        if not isinstance(switches[key], bool):
+            raise ConfigError(f"{key} must be true or false, got {switches[key]!r}")
     return [{"name": f"{i:02d}", "seed": sequence_seed(seed, i), "family": families[i],
-             "sensor": sensors[i], "frames": int(spec["frames"]), "glazed": glazed}
+             "sensor": sensors[i], "frames": int(spec["frames"]), **switches}
             for i in range(min(n, made))]
 
 
@@ -75,7 +79,8 @@ def write_split(out: Path, split: str, spec: dict[str, Any], pose_source: str,
         shutil.rmtree(tmp, ignore_errors=True)
         t0 = time.perf_counter()
         write_simulated_sequence(tmp, "seq", e["frames"], e["sensor"], e["seed"], e["family"],
-                                 pose_source=pose_source, glazed=e["glazed"])
+                                 pose_source=pose_source,
+                                 world=WorldOptions(e["glazed"], e["thickets"]))
         (tmp / "seq").rename(final)
         shutil.rmtree(tmp, ignore_errors=True)
         print(f"{split}/{e['name']}: {e['family']} {e['sensor']} {e['frames']} frames "
