@@ -78,12 +78,11 @@ def _bush(b: Builder, style: Style, x: float, y: float) -> None:
           porosity=rng.uniform(0.15, 0.6), sway=0.3 * style.wind * rng.random())
 
 
-def _thicket(b: Builder, style: Style, road: Road, side: int, along: float, lateral: float,
-             length: float, depth: float) -> None:
+def _thicket(b: Builder, rng: np.random.Generator, style: Style, road: Road, side: int,
+             along: float, lateral: float, length: float, depth: float) -> None:
     """Overlapping porous, swaying ellipsoids from the ground up, 1.2-3.5 m tall, ``length``
-    along ``road`` and ``depth`` across it, centred ``along`` / ``lateral`` (unsigned)."""
-    rng = b.thicket_rng
-    assert rng is not None
+    along ``road`` and ``depth`` across it, centred ``along`` / ``lateral`` (unsigned); ``rng``:
+    the thickets' own stream (``Builder.thicket_rng``)."""
     height, refl = rng.uniform(1.2, 3.5), rng.uniform(0.3, 0.55)
     porosity, sway = rng.uniform(0.2, 0.8), style.wind * rng.uniform(0.2, 1.0)
     n = int(np.clip(np.ceil(length / 1.5), 2, 7))
@@ -105,7 +104,7 @@ def _thickets(b: Builder, style: Style, road: Road, side: int, a: float, width: 
         return
     for _ in range(int(rng.poisson(0.8 * style.greenery * width / 10.0))):
         depth = min(rng.uniform(1.0, 4.0), far - near)
-        _thicket(b, style, road, side, a + rng.uniform(0, width),
+        _thicket(b, rng, style, road, side, a + rng.uniform(0, width),
                  rng.uniform(near + depth / 2, max(far - depth / 2, near + depth / 2)),
                  rng.uniform(2.0, 10.0), depth)
 
@@ -208,9 +207,10 @@ def _gap_filler(b: Builder, style: Style, road: Road, side: int, a: float, gap: 
                  porosity=rng.uniform(0.15, 0.5))
     elif rng.random() < 0.6:
         _tree(b, style, *road.point(a + gap / 2, side * (line + rng.uniform(2.0, 5.0))))
-    if b.thicket_rng is not None and b.thicket_rng.random() < 0.5:
-        depth = b.thicket_rng.uniform(1.0, 3.0)
-        _thicket(b, style, road, side, a + gap / 2, line + 0.3 + depth / 2, gap, depth)
+    extra = b.thicket_rng
+    if extra is not None and extra.random() < 0.5:
+        depth = extra.uniform(1.0, 3.0)
+        _thicket(b, extra, style, road, side, a + gap / 2, line + 0.3 + depth / 2, gap, depth)
 
 
 def _sign(b: Builder, x: float, y: float, yaw: float) -> None:
