@@ -6,8 +6,8 @@
 # stays) plus train7 twice over: 60 new glazed sequences of the
 # simulator with thickets (shrub masses 1.2-3.5 m tall and 2-10 m long from the ground up,
 # sim/scenery.py _thicket), which the earlier splits lack. Vegetation was 0.1-3.9 % of the points
-# of eight train6 scans and 0.4-14.0 % of the same scans with thickets. On real KITTI 00 the
-# shipped delayed file's largest false cluster (about 300-600 points a frame) is a shrub mass about
+# of eight train6 scans and 0.1-14.0 % of the same scans with thickets. On real KITTI 00 the
+# shipped delayed file's largest false cluster (about 200-600 points a frame) is a shrub mass about
 # 25 m behind (session 24, a diagnosis on the final check; no number of it enters the rule).
 # Rule, written before the run (gated, float32, heldout.py): replace the shipped file if
 #   1. the mean of test, test-glass, test2-glass and val-glass + val2-glass (pooled) is >= its

@@ -18,6 +18,7 @@ import argparse
 import json
 import shutil
 import time
+from dataclasses import fields
 from pathlib import Path
 from typing import Any
 
@@ -31,6 +32,7 @@ from motionbev_core.sim.sensors import SENSORS, SWEEP_PERIOD_S
 from motionbev_core.sim.sequence import POSE_SOURCES, sequence_seed, write_simulated_sequence
 
 MANIFEST = "manifest.json"  # per split: each sequence's family, sensor, seed and frames
+WORLD_SWITCHES = tuple(f.name for f in fields(WorldOptions))  # a split's keys, default true
 
 
 def _allot(weights: dict[str, float], n: int, rng: np.random.Generator) -> list[str]:
@@ -55,11 +57,10 @@ def plan_split(spec: dict[str, Any]) -> list[dict[str, Any]]:
     families = _allot(spec["families"], n, np.random.default_rng([seed, 7]))
     sensors = _allot(spec["sensors"], n, np.random.default_rng([seed, 8]))
     made = int(spec.get("made", n))   # only the first ``made`` of them are written
-    switches = {}
-    for key in ("glazed", "thickets"):
-        switches[key] = spec.get(key, True)
-        if not isinstance(switches[key], bool):
-            raise ConfigError(f"{key} must be true or false, got {switches[key]!r}")
+    switches = {key: spec.get(key, True) for key in WORLD_SWITCHES}
+    for key, value in switches.items():
+        if not isinstance(value, bool):
+            raise ConfigError(f"{key} must be true or false, got {value!r}")
     return [{"name": f"{i:02d}", "seed": sequence_seed(seed, i), "family": families[i],
              "sensor": sensors[i], "frames": int(spec["frames"]), **switches}
             for i in range(min(n, made))]
@@ -80,7 +81,7 @@ def write_split(out: Path, split: str, spec: dict[str, Any], pose_source: str,
         t0 = time.perf_counter()
         write_simulated_sequence(tmp, "seq", e["frames"], e["sensor"], e["seed"], e["family"],
                                  pose_source=pose_source,
-                                 world=WorldOptions(e["glazed"], e["thickets"]))
+                                 world=WorldOptions(**{k: e[k] for k in WORLD_SWITCHES}))
         (tmp / "seq").rename(final)
         shutil.rmtree(tmp, ignore_errors=True)
         print(f"{split}/{e['name']}: {e['family']} {e['sensor']} {e['frames']} frames "
