@@ -60,6 +60,17 @@ def test_set_threshold_writes_the_cut_into_the_file(model, tmp_path):
     assert loaded.threshold == 0.42 and loaded.provenance["threshold_note"] == "val sweep"
 
 
+def test_average_models_writes_the_mean(model, tmp_path):
+    out = invoke("average-models", model, model, "--out", tmp_path / "mean.pt",
+                 "--weight", "3", "--weight", "1")
+    assert "lite.pt x0.75, lite.pt x0.25" in out
+    old, new = load_model(model), load_model(tmp_path / "mean.pt")
+    assert new.arch == old.arch
+    assert [a["weight"] for a in new.provenance["averaged"]] == [0.75, 0.25]
+    assert all(torch.allclose(a.double(), b.double(), rtol=0, atol=1e-6) for a, b in zip(
+        old.module.state_dict().values(), new.module.state_dict().values(), strict=True))
+
+
 def test_simulate_writes_a_labelled_sequence(sim):
     seq = KittiSequence(sim)
     assert len(seq) == 10 and seq.has_labels
@@ -155,6 +166,7 @@ def test_features_draws_a_picture(sim, tmp_path):
     ("import-checkpoint", "/nonexistent.pt", "/tmp/out.pt"),
     ("upgrade-model", "/nonexistent.pt", "/tmp/out.pt"),
     ("set-threshold", "/nonexistent.pt", "0.4", "/tmp/out.pt"),
+    ("average-models", "/nonexistent.pt", "/nonexistent.pt", "--out", "/tmp/out.pt"),
     ("kitti", "/tmp", "--out", "/tmp/x", "--preset", "hdl64", "--config", "/tmp/c.yaml"),
 ])
 def test_errors_are_one_line_exit_2(args):

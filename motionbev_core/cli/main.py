@@ -251,6 +251,26 @@ def set_threshold(model: Path, threshold: float, out_model: Path,
                   f"{loaded.threshold}")
 
 
+@app.command("average-models")
+def average_models(models: list[Path],
+                   out: Annotated[Path, typer.Option(help="the averaged model file")],
+                   weight: Annotated[list[float] | None, typer.Option(
+                       help="one per model, in order (normalised to sum 1; default: equal)")
+                   ] = None) -> None:
+    """Write the weighted mean of the parameters of two or more model files of one
+    architecture and configuration (a "model soup", e.g. a file and its fine-tune)."""
+    with one_line_errors():
+        from motionbev_core.io.paths import check_writable
+        from motionbev_core.model.average import average_models as write_average
+        from motionbev_core.model.modelfile import load_model
+
+        check_writable(out.parent)
+        path = write_average(models, out, weight)
+        loaded = load_model(path)
+    shares = ", ".join(f"{a['file']} x{a['weight']:.3g}" for a in loaded.provenance["averaged"])
+    console.print(f"wrote {path}: {loaded.arch.name} ({loaded.cfg.motion.mode}), {shares}")
+
+
 @app.command("import-checkpoint")
 def import_checkpoint(authors_pt: Path, out_model: Path, preset: Preset = None,
                       config: ConfigOpt = None) -> None:

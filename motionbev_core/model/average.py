@@ -68,8 +68,10 @@ def average_models(paths: Sequence[str | Path], out_path: str | Path,
     mean = {}
     for key, first in states[0].items():
         if first.is_floating_point():
-            mean[key] = sum(w * s[key].double() for w, s in zip(share, states, strict=True)
-                            ).to(first.dtype)
+            total = torch.zeros_like(first, dtype=torch.float64)
+            for w, state in zip(share, states, strict=True):
+                total += w * state[key].double()
+            mean[key] = total.to(first.dtype)
         elif all(torch.equal(first, s[key]) for s in states[1:]):
             mean[key] = first
         else:

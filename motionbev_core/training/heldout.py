@@ -173,6 +173,8 @@ def main(argv: list[str] | None = None) -> None:
     manifest = json.loads((args.manifest or args.split / MANIFEST).read_text())
     if args.sequences:
         manifest = [e for e in manifest if e["name"] in args.sequences]
+    if args.out is not None:
+        args.out.parent.mkdir(parents=True, exist_ok=True)   # before the first sequence's minutes
     tallies: dict[str, Tally] = defaultdict(Tally)
     for e in manifest:
         tags = ["all", f"sensor {e['sensor']}", f"family {e['family']}"]
