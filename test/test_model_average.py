@@ -41,8 +41,8 @@ def test_the_mean_of_each_weight_with_the_inputs_on_record(files, tmp_path):
     for key, value in mean.items():
         if value.is_floating_point():
             torch.testing.assert_close(value, 0.75 * sa[key] + 0.25 * sb[key], rtol=0, atol=1e-6)
-        else:   # integer buffers (index tables) are the same in every file
-            assert torch.equal(value, sa[key]) and torch.equal(value, sb[key])
+        else:   # integer buffers (BatchNorm batch counters) come from the first file
+            assert torch.equal(value, sa[key])
     assert any(not torch.equal(sa[k], sb[k]) for k in sa), "the two test networks are equal"
     loaded = load_model(out)
     assert (loaded.arch, loaded.cfg, loaded.threshold) == (TINY, CFG, 0.5)

@@ -1,13 +1,13 @@
 """Weight averages of model files ("model soups", Wortsman et al., 2022).
 
-Two files trained on from the same parent lie in one basin of the loss, and the weighted mean
-of their parameters is a network of its own, often better on data neither was selected on than
-either end (Wortsman et al., "Robust fine-tuning of zero-shot models": the parent and its
-fine-tune interpolated). The files hold BatchNorm-folded networks, so the mean is taken over the
-folded convolutions: another network of the same structure, not the fold of averaged BatchNorms.
-The files must agree in architecture, grid and motion configuration (what a network is trained
-for) and threshold; the output has the first file's configuration and records every input's
-name, checksum, weight and provenance.
+Files trained on from one parent usually lie in one basin of the loss, and the weighted mean of
+their parameters is then a network of its own, which the authors found often better than either
+end on data neither was selected on (Wortsman et al., "Robust fine-tuning of zero-shot models":
+the parent and its fine-tune interpolated). The files hold BatchNorm-folded networks, so the
+mean is taken over the folded convolutions: another network of the same structure, not the fold
+of averaged BatchNorms. The files must agree in architecture, grid and motion configuration
+(what a network is trained for) and threshold; the output has the first file's configuration
+and records every input's name, checksum, weight and provenance.
 """
 
 from __future__ import annotations
@@ -72,10 +72,8 @@ def average_models(paths: Sequence[str | Path], out_path: str | Path,
             for w, state in zip(share, states, strict=True):
                 total += w * state[key].double()
             mean[key] = total.to(first.dtype)
-        elif all(torch.equal(first, s[key]) for s in states[1:]):
+        else:   # integer buffers: the batch counters of BatchNorms not folded (unused in eval)
             mean[key] = first
-        else:
-            raise ModelConfigError(f"cannot average: integer tensor {key!r} differs")
     net = fold_batchnorm(MotionBEVNet(models[0].arch))   # the structure of an exported file
     net.load_state_dict(mean)
     provenance = {
