@@ -19,14 +19,18 @@ import torch
 
 from motionbev_core import __version__
 from motionbev_core.errors import ModelConfigError
-from motionbev_core.model.fold import fold_batchnorm
-from motionbev_core.model.modelfile import LoadedModel, export_model, load_model, sha256_of
-from motionbev_core.model.network import MotionBEVNet
+from motionbev_core.model.modelfile import (
+    LoadedModel,
+    export_folded_weights,
+    load_model,
+    sha256_of,
+)
 
 
-def _check_alike(models: Sequence[LoadedModel]) -> None:
+def _check_alike(models: Sequence[LoadedModel], states: Sequence[dict[str, torch.Tensor]]
+                 ) -> None:
     first = models[0]
-    for other in models[1:]:
+    for other, state in zip(models[1:], states[1:], strict=True):
         what = f"cannot average {first.path.name} and {other.path.name}"
         if other.arch != first.arch:
             raise ModelConfigError(f"{what}: architectures {first.arch.name!r} and "
@@ -38,7 +42,7 @@ def _check_alike(models: Sequence[LoadedModel]) -> None:
         if other.threshold != first.threshold:
             raise ModelConfigError(f"{what}: thresholds {first.threshold} and "
                                    f"{other.threshold} differ")
-        if other.module.state_dict().keys() != first.module.state_dict().keys():
+        if state.keys() != states[0].keys():
             raise ModelConfigError(f"{what}: their networks hold different weights "
                                    "(one folded, one not?)")
 
@@ -62,9 +66,9 @@ def average_models(paths: Sequence[str | Path], out_path: str | Path,
     if len(paths) < 2:
         raise ModelConfigError("averaging needs at least two model files")
     models = [load_model(p) for p in paths]
-    _check_alike(models)
-    share = _weights(len(models), weights)
     states = [m.module.state_dict() for m in models]
+    _check_alike(models, states)
+    share = _weights(len(models), weights)
     mean = {}
     for key, first in states[0].items():
         if first.is_floating_point():
@@ -74,13 +78,10 @@ def average_models(paths: Sequence[str | Path], out_path: str | Path,
             mean[key] = total.to(first.dtype)
         else:   # integer buffers: the batch counters of BatchNorms not folded (unused in eval)
             mean[key] = first
-    net = fold_batchnorm(MotionBEVNet(models[0].arch))   # the structure of an exported file
-    net.load_state_dict(mean)
     provenance = {
         "source": "weight average of model files (motionbev average-models)",
         "averaged_by": f"motionbev_core {__version__}",
         "averaged": [{"file": m.path.name, "sha256": sha256_of(m.path), "weight": w,
                       "provenance": m.provenance} for m, w in zip(models, share, strict=True)],
     }
-    return export_model(net.eval(), models[0].arch, models[0].cfg, out_path, provenance,
-                        fold_bn=False, threshold=models[0].threshold)
+    return export_folded_weights(mean, models[0], out_path, provenance)

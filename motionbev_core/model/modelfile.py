@@ -236,21 +236,28 @@ def check_compatible(model_cfg: MotionBEVConfig, arch: ArchConfig, runtime: Moti
         raise ModelConfigError(f"{source} was trained for " + "; for ".join(bad))
 
 
+def export_folded_weights(state: dict[str, torch.Tensor], like: LoadedModel,
+                          out_path: str | Path, provenance: dict[str, Any]) -> Path:
+    """Script the weights ``state`` of a model file's (BatchNorm-folded) network with this
+    version's network code, with ``like``'s architecture, config and threshold."""
+    net = fold_batchnorm(MotionBEVNet(like.arch))   # the structure of an exported file
+    try:
+        net.load_state_dict(state)
+    except RuntimeError as exc:
+        raise ModelConfigError(f"model file {like.path}: its weights do not fit architecture "
+                               f"{like.arch.name!r} ({_first_line(exc)})") from None
+    return export_model(net.eval(), like.arch, like.cfg, out_path, provenance, fold_bn=False,
+                        threshold=like.threshold)
+
+
 def rescript_model(path: str | Path, out_path: str | Path) -> Path:
     """Re-script a model file with this version's network code: the same weights, config and
     provenance (plus ``rescripted_by``), and the methods this version adds (``point_features`` /
     ``column_logits``, which let a pipeline run the PointNet before the motion channels are
     done)."""
     loaded = load_model(path)
-    net = fold_batchnorm(MotionBEVNet(loaded.arch))   # the structure of an exported file
-    try:
-        net.load_state_dict(loaded.module.state_dict())
-    except RuntimeError as exc:
-        raise ModelConfigError(f"model file {path}: its weights do not fit architecture "
-                               f"{loaded.arch.name!r} ({_first_line(exc)})") from None
     provenance = {**loaded.provenance, "rescripted_by": f"motionbev_core {__version__}"}
-    return export_model(net, loaded.arch, loaded.cfg, out_path, provenance, fold_bn=False,
-                        threshold=loaded.threshold)
+    return export_folded_weights(loaded.module.state_dict(), loaded, out_path, provenance)
 
 
 def set_threshold(path: str | Path, out_path: str | Path, threshold: float,
