@@ -37,6 +37,25 @@ def test_no_noise_keeps_the_poses_and_a_scale_error_scales_every_step():
     np.testing.assert_array_equal(noisy[0], poses[0])
 
 
+def test_a_scale_bias_alone_shortens_every_step_by_it(tmp_path):
+    poses = _track(6)
+    short = PoseJitter(0.0, 0.0, 0.0, 0.0, scale_bias=-0.1).apply(poses, np.random.default_rng(0))
+    np.testing.assert_allclose(_steps(short)[:, :3, 3], 0.9 * _steps(poses)[:, :3, 3], atol=1e-9)
+    np.testing.assert_allclose(_steps(short)[:, :3, :3], _steps(poses)[:, :3, :3], atol=1e-9)
+    # the CLI: --no-odometry keeps the bias, --scale-std adds a spread to it
+    src = write_street_sequence(tmp_path / "src" / "sequences" / "00", street(frames=4))
+    main([str(tmp_path / "src"), str(tmp_path / "long"), "--no-odometry", "--scale-bias=0.2"])
+    main([str(tmp_path / "src"), str(tmp_path / "wide"), "--no-odometry", "--scale-bias=0.2",
+          "--scale-std", "0.3", "--seed", "1"])
+    a = KittiSequence(src).poses
+    for name, exact in (("long", True), ("wide", False)):
+        b = KittiSequence(tmp_path / name / "sequences" / "00").poses
+        ratio = np.linalg.norm(_steps(b)[:, :3, 3], axis=1) / np.linalg.norm(
+            _steps(a)[:, :3, 3], axis=1)
+        np.testing.assert_allclose(ratio, ratio[0], rtol=1e-6)
+        assert (ratio[0] == pytest.approx(1.2)) == exact
+
+
 def test_a_calibration_error_conjugates_every_relative_pose():
     poses = _track(6)
     jitter = PoseJitter(0.0, 0.0, 0.0, 0.0, extrinsic_deg=2.0, extrinsic_m=0.05)

@@ -5,8 +5,9 @@ between the scans of a window, and walls and parked cars show residual. KISS-ICP
 scans is more accurate than on real ones (a few cm over a window), so a model trained on it
 learns that such a residual means motion. Each copy links the scans and labels of its source
 and writes a perturbed ``poses.txt``: every frame-to-frame increment (in the LiDAR frame) gets
-its translation scaled by ``1 + s`` (``s`` per sequence, ~N(0, scale_std), plus per frame
-noise) and a small random rotation. The labels stay: static is static, whatever the poses say.
+its translation scaled by ``1 + s`` (``s`` per sequence, ``scale_bias`` + N(0, scale_std),
+plus per frame noise) and a small random rotation. The labels stay: static is static, whatever
+the poses say.
 
 A calibration error is the other way poses go wrong: odometry of the vehicle combined with a
 wrong LiDAR-to-base transform. With the true extrinsic E and the one used E', every LiDAR pose
@@ -15,10 +16,12 @@ and a shift of ``extrinsic_m`` in a random direction), so relative poses are D^-
 a straight drive is seen slightly askew, a turn about a tilted axis.
 
 Run: ``python -m motionbev_core.training.posejitter SRC_SPLIT OUT_SPLIT [--seed S]
-[--extrinsic-deg A] [--extrinsic-m T] [--no-odometry]``; a split is a folder with
-``sequences/NN``; sequence NN's noise is seeded by (S, NN), and existing copies are kept, so a
-rerun only adds the new sequences. The source split's ``manifest.json`` (the scenario family and
-sensor of each sequence, which the held-out evaluation slices by) is linked into the copy.
+[--extrinsic-deg A] [--extrinsic-m T] [--scale-bias B] [--scale-std S] [--no-odometry]``; a
+split is a folder with ``sequences/NN``. ``--scale-bias`` and ``--scale-std`` set the odometry's
+scale error (with ``--no-odometry``, the bias alone: every step scaled by 1 + B). Sequence NN's
+noise is seeded by (S, NN), and existing copies are kept, so a rerun only adds the new
+sequences. The source split's ``manifest.json`` (the scenario family and sensor of each
+sequence, which the held-out evaluation slices by) is linked into the copy.
 """
 
 from __future__ import annotations
@@ -55,12 +58,13 @@ class PoseJitter:
     shift_std_m: float = 0.01      # per-frame translation noise, each axis
     extrinsic_deg: float = 0.0     # calibration error: rotation about a random axis
     extrinsic_m: float = 0.0       # and a shift in a random direction
+    scale_bias: float = 0.0        # the mean of the per-sequence scale error
 
     def apply(self, poses: np.ndarray, rng: np.random.Generator) -> np.ndarray:
         """Perturbed copies of LiDAR poses [K, 4, 4] (without a calibration error the first
         one is unchanged; the odometry noise draws come first, so adding one keeps them)."""
         out = [poses[0]]
-        scale = rng.normal(0.0, self.scale_std)
+        scale = self.scale_bias + rng.normal(0.0, self.scale_std)
         for prev, cur in zip(poses[:-1], poses[1:], strict=True):
             step = np.linalg.inv(prev) @ cur
             step[:3, 3] *= 1.0 + scale + rng.normal(0.0, self.frame_scale_std)
@@ -112,12 +116,18 @@ def main(argv: list[str] | None = None) -> None:
                         help="calibration error: rotation (deg) about a random axis")
     parser.add_argument("--extrinsic-m", type=float, default=0.0,
                         help="calibration error: shift (m) in a random direction")
+    parser.add_argument("--scale-bias", type=float, default=0.0,
+                        help="mean scale error of the odometry's steps (-0.1: 10 %% short)")
+    parser.add_argument("--scale-std", type=float, default=None,
+                        help="per-sequence spread of that scale error (default 0.04)")
     parser.add_argument("--no-odometry", action="store_true",
-                        help="no odometry noise (the calibration error alone)")
+                        help="no odometry noise (the calibration error and scale bias alone)")
     args = parser.parse_args(argv)
     odometry = {"scale_std": 0.0, "frame_scale_std": 0.0, "rot_std_deg": 0.0,
                 "shift_std_m": 0.0} if args.no_odometry else {}
-    jitter = PoseJitter(**odometry, extrinsic_deg=args.extrinsic_deg,
+    if args.scale_std is not None:
+        odometry["scale_std"] = args.scale_std
+    jitter = PoseJitter(**odometry, scale_bias=args.scale_bias, extrinsic_deg=args.extrinsic_deg,
                         extrinsic_m=args.extrinsic_m)
     (args.out / "sequences").mkdir(parents=True, exist_ok=True)
     manifest = args.src / MANIFEST
