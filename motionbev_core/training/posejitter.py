@@ -18,7 +18,8 @@ a straight drive is seen slightly askew, a turn about a tilted axis.
 Run: ``python -m motionbev_core.training.posejitter SRC_SPLIT OUT_SPLIT [--seed S]
 [--extrinsic-deg A] [--extrinsic-m T] [--scale-bias B] [--scale-std S] [--no-odometry]``; a
 split is a folder with ``sequences/NN``. ``--scale-bias`` and ``--scale-std`` set the odometry's
-scale error (with ``--no-odometry``, the bias alone: every step scaled by 1 + B). Sequence NN's
+scale error; with ``--no-odometry`` they are its only noise (the bias alone, every step scaled by
+1 + B, unless a spread is given). Sequence NN's
 noise is seeded by (S, NN), and existing copies are kept, so a rerun only adds the new
 sequences. The source split's ``manifest.json`` (the scenario family and sensor of each
 sequence, which the held-out evaluation slices by) is linked into the copy.
@@ -121,7 +122,8 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--scale-std", type=float, default=None,
                         help="per-sequence spread of that scale error (default 0.04)")
     parser.add_argument("--no-odometry", action="store_true",
-                        help="no odometry noise (the calibration error and scale bias alone)")
+                        help="no odometry noise but the calibration error and the scale "
+                             "error given")
     args = parser.parse_args(argv)
     odometry = {"scale_std": 0.0, "frame_scale_std": 0.0, "rot_std_deg": 0.0,
                 "shift_std_m": 0.0} if args.no_odometry else {}
